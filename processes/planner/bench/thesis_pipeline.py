@@ -45,12 +45,24 @@ class Cam:
         return self.o[:2] + d[:, :2] * t[:, None]
 
 
-def plan(gray, ix, cam):
+STAGES = ("threshold", "close", "contours", "boxes", "hough", "pairing")
+
+
+def plan(gray, ix, cam, st):
+    """The thesis plan of one frame; adds each stage's seconds to st[stage]."""
+    clock = time.perf_counter
+    t0 = clock()
     block = ix["threshold_block_px"]
     b = cv2.adaptiveThreshold(gray, 255, cv2.ADAPTIVE_THRESH_MEAN_C, cv2.THRESH_BINARY_INV, block, ix["threshold_offset"])
+    t1 = clock()
     k = cv2.getStructuringElement(cv2.MORPH_RECT, (ix["close_kernel_px"], ix["close_kernel_px"]))
     closed = cv2.morphologyEx(b, cv2.MORPH_CLOSE, k)
+    t2 = clock()
     contours, _ = cv2.findContours(closed, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    t3 = clock()
+    st["threshold"] += t1 - t0
+    st["close"] += t2 - t1
+    st["contours"] += t3 - t2
     h_img, w_img = gray.shape
     max_area = ix["max_object_area_frac"] * w_img * h_img
     margin = ix["border_margin_px"]
@@ -64,6 +76,7 @@ def plan(gray, ix, cam):
             continue
         cv2.minAreaRect(c)
         x, y, w, h = cv2.boundingRect(c)
+        t4 = clock()
         img = np.zeros((h + 4, w + 4), np.uint8)
         p = c.reshape(-1, 2)
         img[p[:, 1] - y + 2, p[:, 0] - x + 2] = 255
@@ -77,6 +90,7 @@ def plan(gray, ix, cam):
                 if min(s[0], s[2]) < margin or min(s[1], s[3]) < margin or max(s[0], s[2]) > w_img - 1 - margin or max(s[1], s[3]) > h_img - 1 - margin:
                     continue
                 segs.append(s)
+        t5 = clock()
         for i in range(len(segs)):
             a = segs[i]
             da = np.array([a[2] - a[0], a[3] - a[1]])
@@ -121,6 +135,12 @@ def plan(gray, ix, cam):
                         yaw = math.atan2(eu[1], eu[0]) + math.pi / 2
                         yaw = (yaw + math.pi / 2) % math.pi - math.pi / 2
                         best = (L, [float(mid[0]), float(mid[1]), yaw])
+        t6 = clock()
+        st["boxes"] += t4 - t3
+        st["hough"] += t5 - t4
+        st["pairing"] += t6 - t5
+        t3 = t6
+    st["boxes"] += clock() - t3
     return None if best is None else best[1]
 
 
@@ -134,6 +154,7 @@ def main():
     cam = Cam(ix)
     root = os.path.dirname(a.index)
     per_scene = {}
+    per_scene_stages = {}
     selected = []
     for fr in ix["frames"]:
         gray = cv2.imread(os.path.join(root, fr["file"]), cv2.IMREAD_GRAYSCALE)
@@ -141,9 +162,10 @@ def main():
             print(f"unable to read {fr['file']}", file=sys.stderr)
             sys.exit(1)
         sel = None
+        st = per_scene_stages.setdefault(fr["scene"], {k: 0.0 for k in STAGES})
         for r in range(a.repeat):
             t0 = time.perf_counter()
-            s = plan(gray, ix, cam)
+            s = plan(gray, ix, cam, st)
             per_scene.setdefault(fr["scene"], []).append((time.perf_counter() - t0) * 1e3)
             if r == 0:
                 sel = s
@@ -153,7 +175,16 @@ def main():
         v = sorted(v)
         q = lambda f: v[int(round((len(v) - 1) * f))]
         timings.append({"scene": scene, "median_ms": q(0.5), "p99_ms": q(0.99), "mean_ms": sum(v) / len(v), "n": len(v)})
-    print(json.dumps({"opencv": cv2.__version__, "python": sys.version.split()[0], "timings": timings, "selected": selected}))
+    stages = []
+    for scene, st in per_scene_stages.items():
+        v = per_scene[scene]
+        total = sum(v) / 1e3
+        named = sum(st.values())
+        parts = {k: {"mean_ms": 1e3 * x / len(v), "fraction": x / total} for k, x in st.items()}
+        parts["other"] = {"mean_ms": 1e3 * max(total - named, 0.0) / len(v), "fraction": max(total - named, 0.0) / total}
+        stages.append({"scene": scene, "method": "thesis, Python + OpenCV", "mean_total_ms": 1e3 * total / len(v), "stages": parts})
+    out = {"opencv": cv2.__version__, "python": sys.version.split()[0], "numpy": np.__version__, "timings": timings, "stages": stages, "selected": selected}
+    print(json.dumps(out))
 
 
 if __name__ == "__main__":

@@ -220,6 +220,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
 
     // in-process timings
     let mut results = Vec::new();
+    let mut stages = Vec::new();
     let mut thesis_selected: Vec<Option<[f64; 3]>> = Vec::new();
     for sc in &scenes {
         for (label, method, stereo) in [
@@ -228,6 +229,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             ("improved (two frames)", Method::Improved, true),
         ] {
             let mut v = Vec::new();
+            let mut st = StageSums::default();
             for (g1, g2, _) in &sc.frames {
                 for r in 0..a.repeat {
                     let f2 = stereo.then_some(Frame {
@@ -245,6 +247,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                         f2,
                     )?;
                     v.push(t0.elapsed().as_secs_f64() * 1e3);
+                    st.add(&p.timings_ms);
                     if r == 0 && method == Method::Thesis {
                         thesis_selected
                             .push(p.selected.as_ref().map(|s| [s.x_m, s.y_m, s.yaw_rad]));
@@ -256,6 +259,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 "bench-grasp: {} {}: median {:.2} ms, p99 {:.2} ms",
                 t.scene, t.method, t.median_ms, t.p99_ms
             );
+            stages.push(st.summary(sc.name, label));
             results.push(t);
         }
     }
@@ -314,6 +318,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         "frames_per_scene": a.frames,
         "repeat": a.repeat,
         "in_process": results,
+        "in_process_stages": stages,
         "serve_round_trip": serve_results,
         "python_opencv_thesis": python,
         "rust_vs_python_thesis_agreement": agree,
@@ -323,6 +328,67 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     write_md(a, &summary)?;
     println!("{text}");
     Ok(())
+}
+
+/// Sums of the per-stage timings of many plans.
+#[derive(Default)]
+struct StageSums {
+    n: usize,
+    sums: [f64; STAGES.len()],
+    total: f64,
+}
+
+/// The stages of `GraspPlan::timings_ms` in pipeline order.
+const STAGES: [&str; 8] = [
+    "threshold",
+    "close",
+    "contours",
+    "boxes",
+    "height",
+    "hough",
+    "pairing",
+    "scoring",
+];
+
+impl StageSums {
+    fn add(&mut self, t: &plan::Timings) {
+        let v = [
+            t.threshold_ms,
+            t.close_ms,
+            t.contours_ms,
+            t.boxes_ms,
+            t.height_ms,
+            t.hough_ms,
+            t.pairing_ms,
+            t.scoring_ms,
+        ];
+        for (s, x) in self.sums.iter_mut().zip(v) {
+            *s += x;
+        }
+        self.total += t.total_ms;
+        self.n += 1;
+    }
+
+    /// Mean ms and share of the total per stage; `other` is the time outside the named stages.
+    fn summary(&self, scene: &str, method: &str) -> serde_json::Value {
+        let n = self.n.max(1) as f64;
+        let tot = self.total.max(1e-12);
+        let mut m = serde_json::Map::new();
+        let mut named = 0.0;
+        for (k, s) in STAGES.iter().zip(self.sums) {
+            named += s;
+            m.insert(
+                (*k).into(),
+                serde_json::json!({"mean_ms": s / n, "fraction": s / tot}),
+            );
+        }
+        let other = (self.total - named).max(0.0);
+        m.insert(
+            "other".into(),
+            serde_json::json!({"mean_ms": other / n, "fraction": other / tot}),
+        );
+        serde_json::json!({"scene": scene, "method": method, "mean_total_ms": self.total / n, "stages": m})
+    }
 }
 
 fn write_md(a: &BenchArgs, s: &serde_json::Value) -> Result<()> {
@@ -378,6 +444,52 @@ fn write_md(a: &BenchArgs, s: &serde_json::Value) -> Result<()> {
             t["scene"].as_str().unwrap_or("")
         ));
         med.push(t["median_ms"].as_f64().unwrap_or(0.0));
+    }
+    // share of the time per stage
+    let cols = [
+        "threshold",
+        "close",
+        "contours",
+        "boxes",
+        "height",
+        "hough",
+        "pairing",
+        "scoring",
+        "other",
+    ];
+    writeln!(
+        md,
+        "\n## Share of the time per stage (mean ms in brackets)\n\n| scene | method | mean ms | {} |\n|---|---|---|{}",
+        cols.join(" | "),
+        "---|".repeat(cols.len())
+    )?;
+    let py_stages = s["python_opencv_thesis"]["stages"].as_array().cloned();
+    let rows = s["in_process_stages"]
+        .as_array()
+        .cloned()
+        .into_iter()
+        .flatten()
+        .chain(py_stages.into_iter().flatten());
+    for r in rows {
+        let mut line = format!(
+            "| {} | {} | {:.2} |",
+            r["scene"].as_str().unwrap_or(""),
+            r["method"].as_str().unwrap_or(""),
+            r["mean_total_ms"].as_f64().unwrap_or(0.0)
+        );
+        for c in cols {
+            let st = &r["stages"][c];
+            match st["fraction"].as_f64() {
+                Some(f) => write!(
+                    line,
+                    " {:.0}% ({:.2}) |",
+                    100.0 * f,
+                    st["mean_ms"].as_f64().unwrap_or(0.0)
+                )?,
+                None => line.push_str(" – |"),
+            }
+        }
+        writeln!(md, "{line}")?;
     }
     writeln!(
         md,
