@@ -91,6 +91,9 @@ pub struct GraspConfig {
     pub stereo_baseline_m: f64,
     /// Number of ranked candidates reported per object.
     pub top_k: u32,
+    /// Improved method: the calibrated light position in the table frame (metres); a cast shadow
+    /// lies on the side of an object away from it. z ≤ 0 = unknown.
+    pub light_pos_m: [f64; 3],
 }
 
 impl Default for GraspConfig {
@@ -113,6 +116,7 @@ impl Default for GraspConfig {
             prior_height_m: 0.0,
             stereo_baseline_m: 0.05,
             top_k: 5,
+            light_pos_m: [0.0, 0.0, 0.0],
         }
     }
 }
@@ -153,6 +157,9 @@ impl GraspConfig {
         c.range("prior_height_m", self.prior_height_m, 0.0, 0.3);
         c.range_open_low("stereo_baseline_m", self.stereo_baseline_m, 0.0, 0.3);
         c.range_int("top_k", self.top_k as i64, 1, 32);
+        for (i, v) in self.light_pos_m.iter().enumerate() {
+            c.range(&format!("light_pos_m[{i}]"), *v, -10.0, 10.0);
+        }
     }
 }
 

@@ -18,6 +18,8 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+pub mod diag;
+
 /// Arguments of `planner eval-grasp`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
@@ -76,6 +78,10 @@ pub struct TrialRecord {
     pub height_source: Option<String>,
     pub height_m: Option<f64>,
     pub true_height_m: f64,
+    /// IoU of the planner's footprint (improved) or table box (thesis) with the true polygon.
+    pub footprint_iou: Option<f64>,
+    /// Footprint centroid − true centroid (table frame, metres).
+    pub footprint_shift_m: Option<[f64; 2]>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -448,6 +454,36 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     })
                     .unwrap_or((None, None));
                 let success = planned.is_some() && p_success >= 0.5;
+                let est_poly: Option<Vec<[f64; 2]>> = matched.and_then(|i| {
+                    let o = &p.objects[i];
+                    o.footprint_table_m
+                        .clone()
+                        .or_else(|| o.min_area_box_table_m.map(|b| b.to_vec()))
+                });
+                let footprint_iou = est_poly
+                    .as_deref()
+                    .map(|f| diag::iou(f, &objs[ti].polygon_m, 0.0005));
+                let footprint_shift_m = est_poly.as_deref().map(|f| {
+                    let c = crate::grasp::geom::centroid(f);
+                    [c[0] - truth_c[0], c[1] - truth_c[1]]
+                });
+                if !a.no_images {
+                    let truth: Vec<Vec<[f64; 2]>> =
+                        objs.iter().map(|o| o.polygon_m.clone()).collect();
+                    let svg = diag::geom_svg(
+                        &format!("{tag} {} ({}, p {:.2})", obj.name, outcome, p_success),
+                        &truth,
+                        ti,
+                        est_poly.as_deref(),
+                        planned.as_ref().map(|(g, _)| (g, &params.jaws)),
+                    );
+                    let safe: String = obj
+                        .name
+                        .chars()
+                        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+                        .collect();
+                    plotkit::save(overlays_dir.join(format!("{tag}-{safe}-geom.svg")), &svg)?;
+                }
                 records.push(TrialRecord {
                     scenario: stem.clone(),
                     object: obj.name.clone(),
@@ -469,6 +505,8 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     height_source,
                     height_m,
                     true_height_m: obj.height_m,
+                    footprint_iou,
+                    footprint_shift_m,
                 });
             }
         }

@@ -30,13 +30,21 @@ pub fn project(poly_px: &[Point], cam: &Camera, h: f64) -> Option<Vec<P2>> {
 
 /// The estimated footprint polygon (counter-clockwise, table frame). With `h > 0` the silhouette
 /// projected at the top height is intersected with the silhouette projected at the table, which
-/// removes the side wall the camera sees on tall objects off the optical axis.
-pub fn footprint(obj: &ObjectModel, cam: &Camera, h: f64) -> opencv::Result<Option<Vec<P2>>> {
+/// removes the side wall the camera sees on tall objects off the optical axis. With `top_only`
+/// the silhouette is the top face alone (a bright object's region, whose darker walls are not in
+/// it): it is projected at the top height only, since the intersection would cut the top by the
+/// parallax band.
+pub fn footprint(
+    obj: &ObjectModel,
+    cam: &Camera,
+    h: f64,
+    top_only: bool,
+) -> opencv::Result<Option<Vec<P2>>> {
     let simple = simplified_contour(obj, 0.7)?;
     let Some(top) = project(&simple, cam, h) else {
         return Ok(None);
     };
-    if h <= 1e-4 {
+    if h <= 1e-4 || top_only {
         return Ok(Some(ccw(top)));
     }
     let Some(bottom) = project(&simple, cam, 0.0) else {

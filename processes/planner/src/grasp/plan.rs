@@ -7,6 +7,7 @@ use super::quality::{self, Eval, Jaws, Physics, Predicted};
 use super::segments::{self, Pair, Segment};
 use crate::vision::camera::Camera;
 use crate::vision::model::{self, ModelTimings, ObjectModel};
+use crate::vision::region;
 use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use opencv::core::Mat;
 use opencv::prelude::*;
@@ -218,20 +219,10 @@ pub fn plan(
     let (w, h) = (gray.cols() as f64, gray.rows() as f64);
     let mut mt = ModelTimings::default();
     let mut models = model::model_objects(gray, cfg, &mut mt)?;
+    let mut polarity: Vec<Option<region::Polarity>> = vec![None; models.len()];
     if method == Method::Improved {
-        // the improved method models the object without its cast shadow
-        for m in models.iter_mut() {
-            if let Some(c) = model::shadowless_contour(gray, m)? {
-                let cv = opencv::core::Vector::<opencv::core::Point>::from_slice(&c);
-                let mo = opencv::imgproc::moments(&cv, false)?;
-                if mo.m00.abs() > 1e-9 {
-                    m.centroid_px = [mo.m10 / mo.m00, mo.m01 / mo.m00];
-                }
-                m.area_px = opencv::imgproc::contour_area(&cv, false)?;
-                m.bbox = opencv::imgproc::bounding_rect(&cv)?;
-                m.contour = c;
-            }
-        }
+        // the improved method models the object's region against the table, without its shadow
+        polarity = refine_regions(gray, cam, cfg, &mut models)?;
     }
     let mut timings = Timings {
         threshold_ms: mt.threshold_ms,
@@ -249,16 +240,7 @@ pub fn plan(
             Some(f2) => {
                 let mut mt2 = ModelTimings::default();
                 let mut m2 = model::model_objects(f2.gray, cfg, &mut mt2)?;
-                for m in m2.iter_mut() {
-                    if let Some(c) = model::shadowless_contour(f2.gray, m)? {
-                        let cv = opencv::core::Vector::<opencv::core::Point>::from_slice(&c);
-                        let mo = opencv::imgproc::moments(&cv, false)?;
-                        if mo.m00.abs() > 1e-9 {
-                            m.centroid_px = [mo.m10 / mo.m00, mo.m01 / mo.m00];
-                        }
-                        m.contour = c;
-                    }
-                }
+                refine_regions(f2.gray, f2.camera, cfg, &mut m2)?;
                 footprint::stereo_heights(&models, cam, &m2, f2.camera)?
             }
             None => vec![None; models.len()],
@@ -338,7 +320,14 @@ pub fn plan(
             let feet: Vec<Option<Vec<P2>>> = models
                 .iter()
                 .enumerate()
-                .map(|(i, m)| footprint::footprint(m, cam, heights[i].0.unwrap_or(0.0)))
+                .map(|(i, m)| {
+                    footprint::footprint(
+                        m,
+                        cam,
+                        heights[i].0.unwrap_or(0.0),
+                        polarity[i] == Some(region::Polarity::Bright),
+                    )
+                })
                 .collect::<opencv::Result<_>>()?;
             for (i, m) in models.iter().enumerate() {
                 let mut op = object_summary(
@@ -450,6 +439,47 @@ pub fn plan(
         max_mass_kg: 2.0 * mu * jaws.force_n / 9.81,
         timings_ms: timings,
     })
+}
+
+/// The improved method's object regions (`vision::region`): the thesis contour of every object
+/// is replaced by its region against the table, the cast shadow removed.
+fn refine_regions(
+    gray: &Mat,
+    cam: &Camera,
+    cfg: &GraspConfig,
+    models: &mut [ObjectModel],
+) -> opencv::Result<Vec<Option<region::Polarity>>> {
+    let light = cfg.light_pos_m;
+    let mut pol = Vec::with_capacity(models.len());
+    for m in models.iter_mut() {
+        let shadow_dir_px = (light[2] > 0.0)
+            .then(|| {
+                let p = cam.pixel_to_table(m.centroid_px[0], m.centroid_px[1], 0.0)?;
+                let d = [p.x - light[0], p.y - light[1]];
+                let l = d[0].hypot(d[1]);
+                if l < 1e-6 {
+                    return None;
+                }
+                let q = Point3::new(p.x + 0.01 * d[0] / l, p.y + 0.01 * d[1] / l, 0.0);
+                let (u0, v0) = cam.table_to_pixel(&Point3::new(p.x, p.y, 0.0))?;
+                let (u1, v1) = cam.table_to_pixel(&q)?;
+                let n = (u1 - u0).hypot(v1 - v0);
+                (n > 1e-9).then(|| [(u1 - u0) / n, (v1 - v0) / n])
+            })
+            .flatten();
+        let rp = region::RegionParams {
+            shadow_dir_px,
+            ..Default::default()
+        };
+        match region::object_region(gray, m, &rp)? {
+            Some(r) => {
+                pol.push(Some(r.polarity));
+                region::apply(m, r.contour)?;
+            }
+            None => pol.push(None),
+        }
+    }
+    Ok(pol)
 }
 
 fn object_summary(

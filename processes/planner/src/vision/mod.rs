@@ -5,3 +5,4 @@ pub mod image;
 pub mod model;
 pub mod overlay;
 pub mod synthetic;
+pub mod region;
