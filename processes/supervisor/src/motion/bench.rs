@@ -3,7 +3,7 @@
 //! cycle), and writes `report.json`, `report.md` and SVG plots.
 
 use anyhow::{Context, Result, bail};
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Vector3};
 use rt_config::Config;
 use serde::Serialize;
 use shared_types::kinematics::{JOINTS, JointVector, Lbr4};
@@ -12,8 +12,9 @@ use std::path::{Path, PathBuf};
 
 use super::collision::CellModel;
 use super::ik::{ArmIk, GlobalConfig, IkMargins};
+use super::layout::{Layout, StartView, one_object_layout, raised};
 use super::plan::{PlannedMove, Planner, PlannerSettings};
-use super::sequence::{BenchObject, SequenceGeometry, SequenceMove, bench_objects};
+use super::sequence::{BENCH_BLOCK_M, BenchObject, SequenceGeometry, SequenceMove, bench_objects};
 
 /// The thesis's one-object total (Table 4.1).
 pub const THESIS_TOTAL_S: f64 = 57.13;
@@ -337,6 +338,66 @@ pub fn geometry(cfg: &Config, arm: &Lbr4) -> SequenceGeometry {
     }
 }
 
+/// The start camera of a config as the layout search sees it.
+pub fn start_view(cfg: &Config, arm: &Lbr4) -> StartView {
+    let c = &cfg.camera;
+    StartView {
+        t_base_camera: arm.fk_flange(&cfg.cell.start_q_rad) * c.t_flange_camera.isometry(),
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        width: f64::from(c.width),
+        height: f64::from(c.height),
+        margin_px: LAYOUT_VIEW_MARGIN_PX,
+    }
+}
+
+/// Keeps the benchmark block this far inside the start image (the thesis's grasps degraded at
+/// the image border).
+const LAYOUT_VIEW_MARGIN_PX: f64 = 40.0;
+
+/// The one-object layout of a config: the shortest that meets the thesis's station minima
+/// with 5 mm to spare, grasp and slot reachable in the task configuration (at the contact and
+/// at travel height).
+pub fn one_object_layout_of(
+    cfg: &Config,
+    planner: &Planner,
+    geo: &SequenceGeometry,
+) -> Result<Layout> {
+    let view = start_view(cfg, planner.ik.arm());
+    let ref_yaw = super::sequence::jaw_yaw(&geo.start);
+    let reach = |pose: &Isometry3<f64>| {
+        planner
+            .ik
+            .family(pose, planner.gc)
+            .ok()
+            .and_then(|f| f.best())
+            .is_some()
+    };
+    let mut reachable = |o: &BenchObject| {
+        let g = geo.grasp_pose(o, ref_yaw);
+        let p = geo.place_pose(o, ref_yaw);
+        [g, p]
+            .iter()
+            .all(|pose| reach(pose) && reach(&raised(pose, geo.travel_height_m)))
+    };
+    one_object_layout(
+        geo,
+        &view,
+        cfg.cell.table.extent_m,
+        cfg.cell.tray.size_m,
+        BENCH_BLOCK_M,
+        0.005,
+        &mut reachable,
+    )
+    .ok_or_else(|| {
+        anyhow::anyhow!(
+            "unable to lay out the one-object benchmark since no pickup pose inside the start camera's view and no reachable tray slot are as far apart as the thesis's stations (start→object ≥ 0.35, object→tray ≥ 0.70, tray→start ≥ 0.45 m); move cell.tray.T_base_tray"
+        )
+    })
+}
+
 /// The whole move list for `objects` benchmark objects.
 pub fn sequence(geo: &SequenceGeometry, objects: &[BenchObject]) -> Vec<SequenceMove> {
     let mut out = Vec::new();
@@ -388,7 +449,27 @@ pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
         );
         geo.handover = geo.start;
     }
-    let objects = bench_objects(opts.objects.max(1), cfg.cell.tray.size_m);
+    let objects = if opts.objects <= 1 {
+        let layout = one_object_layout_of(&cfg, &planner, &geo)?;
+        let o = layout.object;
+        let msg = format!(
+            "one-object stations: block at table ({:.2}, {:.2}) m yaw {:.2} rad (inside the start camera's view), slot at tray ({:.3}, {:.3}) m yaw {:.2} rad; start→object {:.3}, object→tray {:.3}, tray→start {:.3} m (thesis minima 0.35, 0.70, 0.45)",
+            o.table_xy_m[0],
+            o.table_xy_m[1],
+            o.table_yaw_rad,
+            o.tray_xy_m[0],
+            o.tray_xy_m[1],
+            o.tray_yaw_rad,
+            layout.start_object_m,
+            layout.object_tray_m,
+            layout.tray_start_m
+        );
+        eprintln!("motion-bench: {msg}");
+        notes.push(msg);
+        vec![o]
+    } else {
+        bench_objects(opts.objects, cfg.cell.tray.size_m)
+    };
     let mut seq = sequence(&geo, &objects);
     // Transfers that would cut close to the base go around it (start poses: the previous
     // move's planned end).
@@ -833,6 +914,74 @@ mod tests {
             assert!(out.join(f).is_file(), "{f} missing");
         }
         let _ = std::fs::remove_dir_all(out);
+    }
+
+    #[test]
+    fn one_object_layout_meets_the_thesis_minima_inside_the_start_view() {
+        let cfg = Config::load(repo_config()).unwrap();
+        let p = planner(&cfg, None);
+        let geo = geometry(&cfg, p.ik.arm());
+        let layout = one_object_layout_of(&cfg, &p, &geo).expect("a layout");
+        assert!(layout.start_object_m >= 0.355, "{layout:?}");
+        assert!(layout.object_tray_m >= 0.705, "{layout:?}");
+        assert!(layout.tray_start_m >= 0.455, "{layout:?}");
+        // The block's corners are in the image, on the table; the slot keeps the open jaws on
+        // the tray.
+        let view = start_view(&cfg, p.ik.arm());
+        let o = layout.object;
+        let (s, c) = o.table_yaw_rad.sin_cos();
+        for (a, b) in [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)] {
+            let (dx, dy) = (0.5 * o.size_m[0] * a, 0.5 * o.size_m[1] * b);
+            let corner = nalgebra::Point3::new(
+                o.table_xy_m[0] + c * dx - s * dy,
+                o.table_xy_m[1] + s * dx + c * dy,
+                0.0,
+            );
+            assert!(
+                view.sees(&(geo.table * corner)),
+                "corner {corner:?} not seen"
+            );
+        }
+        let t = cfg.cell.tray.size_m;
+        assert!((0.0..=t[0]).contains(&o.tray_xy_m[0]) && (0.0..=t[1]).contains(&o.tray_xy_m[1]));
+        // Deterministic.
+        let again = one_object_layout_of(&cfg, &p, &geo).unwrap();
+        assert_eq!(again.object, layout.object);
+    }
+
+    #[test]
+    fn a_tray_too_close_to_the_view_has_no_layout() {
+        let mut cfg = Config::load(repo_config()).unwrap();
+        // The tray's far corner 0.5 m from the table origin: nothing seen is 0.70 m away.
+        cfg.cell.tray.t_base_tray.xyz_m = [0.40, -0.10, 0.005];
+        let p = planner(&cfg, None);
+        let geo = geometry(&cfg, p.ik.arm());
+        let e = one_object_layout_of(&cfg, &p, &geo)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cell.tray.T_base_tray"), "{e}");
+    }
+
+    #[test]
+    fn travel_height_at_the_pre_approach_height_leaves_no_empty_segment() {
+        let cfg = Config::load(repo_config()).unwrap();
+        let p = planner(&cfg, None);
+        let mut geo = geometry(&cfg, p.ik.arm());
+        let o = bench_objects(1, cfg.cell.tray.size_m)[0];
+        // Over the slot exactly where the final approach starts.
+        geo.travel_height_m = o.size_m[2] + geo.guarded_clearance_m + geo.pre_approach_m;
+        let moves = geo.unpack(&o, "", &geo.start);
+        let m = &moves[0].request;
+        assert_eq!(m.labels.len(), m.waypoints.len());
+        assert_eq!(moves[0].thesis_moves.len(), m.waypoints.len());
+        for w in m.waypoints.windows(2) {
+            let d = (w[1].pose.translation.vector - w[0].pose.translation.vector).norm();
+            assert!(d > 1e-4, "zero-length segment in {:?}", m.labels);
+        }
+        assert_eq!(m.labels.last().map(String::as_str), Some("guarded descent"));
+        assert_eq!(m.guarded_from, Some(m.waypoints.len() - 1));
+        p.plan(&cfg.cell.start_q_rad, m)
+            .expect("the unpack move plans");
     }
 
     #[test]

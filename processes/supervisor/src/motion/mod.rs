@@ -10,6 +10,7 @@ pub mod commands;
 pub mod dls;
 pub mod ik;
 pub mod ikbench;
+pub mod layout;
 pub mod live;
 pub mod path;
 pub mod plan;

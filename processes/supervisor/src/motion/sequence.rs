@@ -192,6 +192,15 @@ impl SequenceGeometry {
     /// Where the straight TCP line a → b passes closer than `MIN_RADIUS_M` to the A1 axis (the
     /// elbow would fold to its limit), a via waypoint pushed out to that radius.
     fn around_base(&self, a: &Isometry3<f64>, b: &Isometry3<f64>) -> Option<Waypoint> {
+        self.via_around_base(a, b).map(|v| self.wp(v))
+    }
+
+    /// The via pose of [`add_vias`](Self::add_vias) for the straight TCP line a → b, if it needs one.
+    pub fn via_around_base(
+        &self,
+        a: &Isometry3<f64>,
+        b: &Isometry3<f64>,
+    ) -> Option<Isometry3<f64>> {
         const MIN_RADIUS_M: f64 = 0.46;
         let pa = a.translation.vector;
         let pb = b.translation.vector;
@@ -209,7 +218,7 @@ impl SequenceGeometry {
         let k = MIN_RADIUS_M / r;
         let via = Vector3::new(p.x * k, p.y * k, p.z);
         let rot = a.rotation.slerp(&b.rotation, t);
-        Some(self.wp(Isometry3::from_parts(Translation3::from(via), rot)))
+        Some(Isometry3::from_parts(Translation3::from(via), rot))
     }
 
     /// Adds the via waypoints of [`around_base`](Self::around_base) to a move that starts at
@@ -272,10 +281,28 @@ impl SequenceGeometry {
         wps.push(self.wp(pre));
         wps.push(self.sharp(g_start));
         wps.push(self.sharp(end));
-        let n_before = wps.len() - 2;
         let mut labels = from_labels;
         labels.push("final approach (vertical)".into());
         labels.push("guarded descent".into());
+        let mut thesis = thesis;
+        // A transfer that already ends where the final approach starts (travel height equal
+        // to the pre-approach height) would leave a zero-length segment: keep the later label.
+        let mut i = 1;
+        while i + 2 < wps.len() {
+            let d = wps[i].pose.translation.vector - wps[i - 1].pose.translation.vector;
+            if d.norm() < 1e-4 && wps[i].pose.rotation.angle_to(&wps[i - 1].pose.rotation) < 1e-6 {
+                wps.remove(i - 1);
+                if i - 1 < labels.len() {
+                    labels.remove(i - 1);
+                }
+                if i - 1 < thesis.len() {
+                    thesis.remove(i - 1);
+                }
+            } else {
+                i += 1;
+            }
+        }
+        let n_before = wps.len() - 2;
         SequenceMove {
             request: MoveRequest {
                 name: name.into(),
@@ -421,10 +448,13 @@ impl SequenceGeometry {
     }
 }
 
+/// The thesis's benchmark block (length, width, height), m.
+pub const BENCH_BLOCK_M: [f64; 3] = [0.10, 0.02, 0.02];
+
 /// The benchmark objects: `n` blocks of 0.10 × 0.02 × 0.02 m at spread-out pickup poses and
 /// slots side by side across the tray (long side along the tray's short side).
 pub fn bench_objects(n: usize, tray_size_m: [f64; 2]) -> Vec<BenchObject> {
-    let size = [0.10, 0.02, 0.02];
+    let size = BENCH_BLOCK_M;
     // The first object at the table origin (where the start pose looks), the others around it.
     let picks: [([f64; 2], f64); 8] = [
         ([0.0, 0.0], 0.6),
