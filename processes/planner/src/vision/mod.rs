@@ -1,8 +1,11 @@
 //! Vision: the calibrated camera over the table, frame loading, object modelling and overlays.
 
+pub mod binarize;
 pub mod camera;
+#[cfg(test)]
+mod equivalence;
 pub mod image;
 pub mod model;
 pub mod overlay;
-pub mod synthetic;
 pub mod region;
+pub mod synthetic;

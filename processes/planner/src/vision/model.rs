@@ -1,10 +1,12 @@
 //! Object modelling (thesis §2.3.1, DESIGN.md §6 step 1): adaptive mean threshold, morphological
 //! CLOSE, Suzuki–Abe external contours, the minimum-area rectangle and the contour pixels per object.
 
+use super::binarize::Binarizer;
 use opencv::core::{self, Mat, Point, Point2f, Rect, Scalar, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use rt_config::GraspConfig;
+use std::cell::RefCell;
 use std::time::Instant;
 
 /// One modelled object: O = (O_P, O_B) of the thesis plus bookkeeping.
@@ -35,8 +37,171 @@ pub struct ModelTimings {
     pub boxes_ms: f64,
 }
 
+/// Buffers the modelling reuses from frame to frame (one set per thread).
+struct Scratch {
+    binarizer: Binarizer,
+    bin: Vec<u8>,
+    closed: Mat,
+    contours: Vector<Vector<Point>>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Option<Scratch>> = const { RefCell::new(None) };
+}
+
 /// Models every object in a grey 8-bit image.
+///
+/// The threshold and the CLOSE run in Rust into reused buffers ([`Binarizer`], exactly OpenCV's
+/// arithmetic); contours come from OpenCV's `findContours`. The result is identical to
+/// [`model_objects_opencv`], the straightforward OpenCV version (tested).
 pub fn model_objects(
+    gray: &Mat,
+    cfg: &GraspConfig,
+    timings: &mut ModelTimings,
+) -> opencv::Result<Vec<ObjectModel>> {
+    let (block, k) = (cfg.threshold_block_px, cfg.close_kernel_px);
+    if gray.typ() != core::CV_8UC1
+        || !gray.is_continuous()
+        || gray.cols() < 1
+        || gray.rows() < 1
+        || !Binarizer::supports(block, k)
+    {
+        return model_objects_opencv(gray, cfg, timings);
+    }
+    SCRATCH.with(|cell| {
+        let mut guard = cell.borrow_mut();
+        if guard.is_none() {
+            *guard = Some(Scratch {
+                binarizer: Binarizer::default(),
+                bin: Vec::new(),
+                closed: Mat::default(),
+                contours: Vector::new(),
+            });
+        }
+        let s = guard.as_mut().expect("scratch just created");
+        let (w, h) = (gray.cols(), gray.rows());
+        let (wu, hu) = (w as usize, h as usize);
+        let t0 = Instant::now();
+        s.bin.resize(wu * hu, 0);
+        s.binarizer.threshold_inv(
+            gray.data_bytes()?,
+            wu,
+            hu,
+            block,
+            cfg.threshold_offset,
+            &mut s.bin,
+        );
+        let t1 = Instant::now();
+        if s.closed.rows() != h || s.closed.cols() != w || s.closed.typ() != core::CV_8UC1 {
+            s.closed = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+        }
+        s.binarizer
+            .close(&s.bin, wu, hu, k, s.closed.data_bytes_mut()?);
+        let t2 = Instant::now();
+        imgproc::find_contours(
+            &s.closed,
+            &mut s.contours,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_NONE,
+            Point::new(0, 0),
+        )?;
+        let t3 = Instant::now();
+        let out = objects_from_contours(&s.contours, w, h, cfg)?;
+        let t4 = Instant::now();
+        timings.threshold_ms += ms(t0, t1);
+        timings.close_ms += ms(t1, t2);
+        timings.contours_ms += ms(t2, t3);
+        timings.boxes_ms += ms(t3, t4);
+        Ok(out)
+    })
+}
+
+/// Twice the signed area of a closed integer polygon (exact: OpenCV's `contourArea` sums the
+/// same integer products in doubles, which are exact below 2⁵³).
+fn twice_area(pts: &[Point]) -> i64 {
+    let Some(last) = pts.last() else { return 0 };
+    let mut prev = *last;
+    let mut a = 0i64;
+    for p in pts {
+        a += i64::from(prev.x) * i64::from(p.y) - i64::from(prev.y) * i64::from(p.x);
+        prev = *p;
+    }
+    a
+}
+
+/// OpenCV's `boundingRect` of a point set.
+fn bounding_rect(pts: &[Point]) -> Rect {
+    let (mut x0, mut y0, mut x1, mut y1) = (i32::MAX, i32::MAX, i32::MIN, i32::MIN);
+    for p in pts {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    if pts.is_empty() {
+        return Rect::default();
+    }
+    Rect::new(x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+}
+
+/// The objects among the external contours of a `w × h` binary image: size filter, area,
+/// box, centroid and the border flag; sorted larger first, then by position.
+fn objects_from_contours(
+    contours: &Vector<Vector<Point>>,
+    w: i32,
+    h: i32,
+    cfg: &GraspConfig,
+) -> opencv::Result<Vec<ObjectModel>> {
+    let max_area = cfg.max_object_area_frac * (w as f64) * (h as f64);
+    let margin = cfg.border_margin_px;
+    let mut out = Vec::new();
+    for i in 0..contours.len() {
+        let c = contours.get(i)?;
+        let pts = c.as_slice();
+        if pts.len() < 8 {
+            continue;
+        }
+        let area = (twice_area(pts) as f64 * 0.5).abs();
+        if area < cfg.min_object_area_px || area > max_area {
+            continue;
+        }
+        let m = imgproc::moments(&c, false)?;
+        if m.m00.abs() < 1e-9 {
+            continue;
+        }
+        let bbox = bounding_rect(pts);
+        let min_rect = imgproc::min_area_rect(&c)?;
+        let mut corners = [Point2f::default(); 4];
+        min_rect.points(&mut corners)?;
+        let box_corners_px = corners.map(|p| [p.x as f64, p.y as f64]);
+        let touches_border = (bbox.x as f64) < margin
+            || (bbox.y as f64) < margin
+            || ((bbox.x + bbox.width - 1) as f64) > (w - 1) as f64 - margin
+            || ((bbox.y + bbox.height - 1) as f64) > (h - 1) as f64 - margin;
+        out.push(ObjectModel {
+            contour: pts.to_vec(),
+            area_px: area,
+            bbox,
+            min_rect,
+            box_corners_px,
+            centroid_px: [m.m10 / m.m00, m.m01 / m.m00],
+            touches_border,
+        });
+    }
+    // deterministic order: larger objects first, then by position
+    out.sort_by(|a, b| {
+        b.area_px
+            .total_cmp(&a.area_px)
+            .then(a.centroid_px[1].total_cmp(&b.centroid_px[1]))
+            .then(a.centroid_px[0].total_cmp(&b.centroid_px[0]))
+    });
+    Ok(out)
+}
+
+/// [`model_objects`] the straightforward way, every step an OpenCV call on the whole image with
+/// fresh images: the reference the fast path is tested against, and the fallback for
+/// parameters or images the fast path does not cover.
+pub fn model_objects_opencv(
     gray: &Mat,
     cfg: &GraspConfig,
     timings: &mut ModelTimings,
@@ -142,8 +307,17 @@ pub fn contour_pixel_image(obj: &ObjectModel) -> opencv::Result<(Mat, Point)> {
         core::CV_8UC1,
         Scalar::all(0.0),
     )?;
+    let stride = (obj.bbox.width + 4) as usize;
+    let data = img.data_bytes_mut()?;
     for p in &obj.contour {
-        *img.at_2d_mut::<u8>(p.y - off.y, p.x - off.x)? = 255;
+        let (r, c) = (p.y - off.y, p.x - off.x);
+        if r < 0 || c < 0 || r >= obj.bbox.height + 4 || c >= obj.bbox.width + 4 {
+            return Err(opencv::Error::new(
+                core::StsOutOfRange,
+                format!("contour point ({}, {}) outside its bounding box", p.x, p.y),
+            ));
+        }
+        data[r as usize * stride + c as usize] = 255;
     }
     Ok((img, off))
 }

@@ -1,0 +1,286 @@
+//! The modelling's binarisation without OpenCV calls or per-frame allocation: the adaptive mean
+//! threshold (`ADAPTIVE_THRESH_MEAN_C`, `THRESH_BINARY_INV`, block × block, offset C) and the
+//! rectangular morphological CLOSE (`BORDER_CONSTANT` with the default border value), computed
+//! bit for bit as OpenCV computes them, in buffers reused from frame to frame.
+//!
+//! OpenCV's arithmetic, reproduced exactly:
+//! - `boxFilter(src, mean, CV_8U, block × block, normalize, BORDER_REPLICATE)` sums in 16 bits
+//!   (block² ≤ 256) and divides with its fixed-point `ColumnSum<ushort, uchar>` rule
+//!   `mean = ((sum + divDelta) · divScale) >> 23`;
+//! - the threshold is `src − mean ≤ −⌊C⌋ → 255, else 0`;
+//! - CLOSE is a dilation then an erosion with the same k × k rectangle and anchor k/2; pixels
+//!   outside the image never win (0 for the maximum, 255 for the minimum).
+//!
+//! The tests compare every pixel with `cv::adaptiveThreshold` + `cv::morphologyEx` on rendered,
+//! synthetic and random images.
+
+/// Reused buffers; one per thread.
+#[derive(Debug, Default)]
+pub struct Binarizer {
+    colsum: Vec<u16>,
+    padded: Vec<u16>,
+    sum: Vec<u16>,
+    row: Vec<u8>,
+    bin: Vec<u8>,
+    tmp: Vec<u8>,
+}
+
+/// OpenCV's fixed-point division of a box sum by `d` (`ColumnSum<ushort, uchar>`).
+fn div_params(d: u32) -> (u32, u32) {
+    const SHIFT: u32 = 23;
+    let scalef = f64::from(1u32 << SHIFT) / f64::from(d);
+    let mut div_scale = scalef.floor() as u32;
+    let frac = scalef - f64::from(div_scale);
+    let mut div_delta = d / 2;
+    if frac < 0.5 {
+        div_delta += 1;
+    } else {
+        div_scale += 1;
+    }
+    (div_delta, div_scale)
+}
+
+impl Binarizer {
+    /// Whether the exact fast path covers these parameters (else use OpenCV).
+    pub fn supports(block: u32, kernel: u32) -> bool {
+        block % 2 == 1 && block >= 3 && block * block <= 256 && (1..=63).contains(&kernel)
+    }
+
+    /// `dst = adaptiveThreshold(src, 255, MEAN_C, BINARY_INV, block, offset)` for a continuous
+    /// `w × h` 8-bit image.
+    pub fn threshold_inv(
+        &mut self,
+        src: &[u8],
+        w: usize,
+        h: usize,
+        block: u32,
+        offset: f64,
+        dst: &mut [u8],
+    ) {
+        assert!(Self::supports(block, 1) && src.len() >= w * h && dst.len() >= w * h);
+        let r = (block / 2) as usize;
+        let b = block as usize;
+        let (dd, ds) = div_params(block * block);
+        let idelta = offset.floor() as i32;
+        self.colsum.clear();
+        self.colsum.resize(w, 0);
+        self.padded.clear();
+        self.padded.resize(w + 2 * r, 0);
+        self.sum.clear();
+        self.sum.resize(w, 0);
+        let row = |y: isize| -> &[u8] {
+            let y = y.clamp(0, h as isize - 1) as usize;
+            &src[y * w..(y + 1) * w]
+        };
+        // column sums of the first output row (rows −r..r, replicated)
+        for dy in -(r as isize)..=(r as isize) {
+            for (c, &v) in self.colsum.iter_mut().zip(row(dy)) {
+                *c += u16::from(v);
+            }
+        }
+        for y in 0..h {
+            if y > 0 {
+                let add = row((y + r) as isize);
+                let sub = row(y as isize - r as isize - 1);
+                for ((c, &a), &s) in self.colsum.iter_mut().zip(add).zip(sub) {
+                    *c = *c + u16::from(a) - u16::from(s);
+                }
+            }
+            // horizontal sums with the replicated border
+            let (first, last) = (self.colsum[0], self.colsum[w - 1]);
+            self.padded[..r].fill(first);
+            self.padded[r..r + w].copy_from_slice(&self.colsum);
+            self.padded[r + w..].fill(last);
+            self.sum.copy_from_slice(&self.padded[..w]);
+            for k in 1..b {
+                for (s, &p) in self.sum.iter_mut().zip(&self.padded[k..k + w]) {
+                    *s += p;
+                }
+            }
+            let srow = &src[y * w..(y + 1) * w];
+            let drow = &mut dst[y * w..(y + 1) * w];
+            for ((d, &s), &v) in drow.iter_mut().zip(&self.sum).zip(srow) {
+                let mean = ((u32::from(s) + dd) * ds) >> 23;
+                *d = if i32::from(v) - mean as i32 <= -idelta {
+                    255
+                } else {
+                    0
+                };
+            }
+        }
+    }
+
+    /// `dst = morphologyEx(src, MORPH_CLOSE, k × k rectangle)` (BORDER_CONSTANT, default value)
+    /// for a continuous `w × h` 8-bit image.
+    pub fn close(&mut self, src: &[u8], w: usize, h: usize, k: u32, dst: &mut [u8]) {
+        assert!((1..=63).contains(&k) && src.len() >= w * h && dst.len() >= w * h);
+        let mut bin = std::mem::take(&mut self.bin);
+        bin.clear();
+        bin.resize(w * h, 0);
+        self.morph(src, w, h, k as usize, true, &mut bin);
+        self.morph(&bin, w, h, k as usize, false, dst);
+        self.bin = bin;
+    }
+
+    /// One rectangular dilation (`max`) or erosion; out-of-image pixels are ignored.
+    fn morph(&mut self, src: &[u8], w: usize, h: usize, k: usize, max: bool, dst: &mut [u8]) {
+        let a = k / 2;
+        let neutral = if max { 0u8 } else { 255u8 };
+        let op = |x: u8, y: u8| if max { x.max(y) } else { x.min(y) };
+        // horizontal pass into tmp
+        self.tmp.clear();
+        self.tmp.resize(w * h, 0);
+        self.row.clear();
+        self.row.resize(w + k, neutral);
+        for y in 0..h {
+            self.row[a..a + w].copy_from_slice(&src[y * w..(y + 1) * w]);
+            let out = &mut self.tmp[y * w..(y + 1) * w];
+            out.copy_from_slice(&self.row[..w]);
+            for i in 1..k {
+                for (o, &v) in out.iter_mut().zip(&self.row[i..i + w]) {
+                    *o = op(*o, v);
+                }
+            }
+        }
+        // vertical pass into dst
+        for y in 0..h {
+            let lo = y.saturating_sub(a);
+            let hi = (y + k - a).min(h); // exclusive
+            let out = &mut dst[y * w..(y + 1) * w];
+            out.copy_from_slice(&self.tmp[lo * w..(lo + 1) * w]);
+            for yy in lo + 1..hi {
+                for (o, &v) in out.iter_mut().zip(&self.tmp[yy * w..(yy + 1) * w]) {
+                    *o = op(*o, v);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use opencv::core::{self, Mat, Point, Size};
+    use opencv::imgproc;
+    use opencv::prelude::*;
+    use rand::{Rng, SeedableRng};
+
+    fn opencv_reference(gray: &Mat, block: u32, offset: f64, k: u32) -> (Vec<u8>, Vec<u8>) {
+        let mut bin = Mat::default();
+        imgproc::adaptive_threshold(
+            gray,
+            &mut bin,
+            255.0,
+            imgproc::ADAPTIVE_THRESH_MEAN_C,
+            imgproc::THRESH_BINARY_INV,
+            block as i32,
+            offset,
+        )
+        .unwrap();
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            Size::new(k as i32, k as i32),
+            Point::new(-1, -1),
+        )
+        .unwrap();
+        let mut closed = Mat::default();
+        imgproc::morphology_ex(
+            &bin,
+            &mut closed,
+            imgproc::MORPH_CLOSE,
+            &kernel,
+            Point::new(-1, -1),
+            1,
+            core::BORDER_CONSTANT,
+            imgproc::morphology_default_border_value().unwrap(),
+        )
+        .unwrap();
+        (
+            bin.data_bytes().unwrap().to_vec(),
+            closed.data_bytes().unwrap().to_vec(),
+        )
+    }
+
+    fn check(gray: &Mat, block: u32, offset: f64, k: u32, what: &str) {
+        let (w, h) = (gray.cols() as usize, gray.rows() as usize);
+        let (ref_bin, ref_closed) = opencv_reference(gray, block, offset, k);
+        let mut b = Binarizer::default();
+        let mut bin = vec![0u8; w * h];
+        let mut closed = vec![0u8; w * h];
+        // twice: reused buffers must not leak state between frames
+        for _ in 0..2 {
+            b.threshold_inv(gray.data_bytes().unwrap(), w, h, block, offset, &mut bin);
+            b.close(&bin, w, h, k, &mut closed);
+            let bad = bin.iter().zip(&ref_bin).position(|(a, b)| a != b);
+            assert!(
+                bad.is_none(),
+                "{what}: threshold differs at pixel {bad:?} (block {block}, C {offset})"
+            );
+            let bad = closed.iter().zip(&ref_closed).position(|(a, b)| a != b);
+            assert!(
+                bad.is_none(),
+                "{what}: close differs at pixel {bad:?} (k {k})"
+            );
+        }
+    }
+
+    fn random_image(w: i32, h: i32, seed: u64, smooth: bool) -> Mat {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, 0.0.into()).unwrap();
+        {
+            let d = m.data_bytes_mut().unwrap();
+            for (i, v) in d.iter_mut().enumerate() {
+                *v = if smooth {
+                    // blobs and gradients with noise: many threshold decisions near the offset
+                    let (x, y) = ((i as i32 % w) as f64, (i as i32 / w) as f64);
+                    let base = 128.0 + 60.0 * ((x / 17.0).sin() * (y / 23.0).cos());
+                    (base + rng.random_range(-9.0..9.0)).clamp(0.0, 255.0) as u8
+                } else {
+                    rng.random_range(0..=255u8)
+                };
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn matches_opencv_on_random_and_smooth_images() {
+        for (seed, (w, h)) in [(640, 480), (37, 29), (5, 7), (1, 9), (64, 1)]
+            .into_iter()
+            .enumerate()
+        {
+            for smooth in [false, true] {
+                let g = random_image(w, h, seed as u64, smooth);
+                for (block, offset, k) in [(5, 7.0, 5), (3, 0.0, 3), (7, 2.5, 4), (15, -3.0, 1)] {
+                    check(&g, block, offset, k, &format!("{w}×{h} smooth={smooth}"));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn matches_opencv_on_synthetic_frames() {
+        use crate::vision::synthetic::{self, box_prism, disc_prism};
+        let (json, t) = synthetic::nadir_camera(0.0, 0.0, 0.40, [0.0; 5]);
+        let cam = crate::vision::camera::Camera::new(&json, t, 640, 480, "test").unwrap();
+        let prisms = [
+            box_prism(0.01, -0.02, 0.3, 0.10, 0.02, 0.02, 35.0),
+            disc_prism(-0.1, 0.06, 0.018, 0.02, 220.0),
+            // crossing the image border
+            box_prism(0.23, 0.0, 0.0, 0.08, 0.03, 0.02, 60.0),
+        ];
+        let img = synthetic::render(&cam, &prisms, 185.0, 3.0, 1).unwrap();
+        check(&img, 5, 7.0, 5, "synthetic");
+    }
+
+    #[test]
+    fn division_rule_is_rounding() {
+        // OpenCV's fixed-point rule equals round(sum / d) for every possible 8-bit box sum
+        for d in [9u32, 25, 49, 225] {
+            let (dd, ds) = div_params(d);
+            for s in 0..=255 * d {
+                assert_eq!(((s + dd) * ds) >> 23, (s + d / 2) / d, "d {d} s {s}");
+            }
+        }
+    }
+}
