@@ -978,6 +978,10 @@ mod tests {
             let d = (w[1].pose.translation.vector - w[0].pose.translation.vector).norm();
             assert!(d > 1e-4, "zero-length segment in {:?}", m.labels);
         }
+        assert_eq!(
+            m.labels.first().map(String::as_str),
+            Some("over the object")
+        );
         assert_eq!(m.labels.last().map(String::as_str), Some("guarded descent"));
         assert_eq!(m.guarded_from, Some(m.waypoints.len() - 1));
         p.plan(&cfg.cell.start_q_rad, m)

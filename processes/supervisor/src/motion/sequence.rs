@@ -286,17 +286,17 @@ impl SequenceGeometry {
         labels.push("guarded descent".into());
         let mut thesis = thesis;
         // A transfer that already ends where the final approach starts (travel height equal
-        // to the pre-approach height) would leave a zero-length segment: keep the later label.
+        // to the pre-approach height) would leave a zero-length segment: drop it.
         let mut i = 1;
         while i + 2 < wps.len() {
             let d = wps[i].pose.translation.vector - wps[i - 1].pose.translation.vector;
             if d.norm() < 1e-4 && wps[i].pose.rotation.angle_to(&wps[i - 1].pose.rotation) < 1e-6 {
-                wps.remove(i - 1);
-                if i - 1 < labels.len() {
-                    labels.remove(i - 1);
+                wps.remove(i);
+                if i < labels.len() {
+                    labels.remove(i);
                 }
-                if i - 1 < thesis.len() {
-                    thesis.remove(i - 1);
+                if i < thesis.len() {
+                    thesis.remove(i);
                 }
             } else {
                 i += 1;
