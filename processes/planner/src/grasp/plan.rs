@@ -447,7 +447,7 @@ fn refine_regions(
     gray: &Mat,
     cam: &Camera,
     cfg: &GraspConfig,
-    models: &mut [ObjectModel],
+    models: &mut Vec<ObjectModel>,
 ) -> opencv::Result<Vec<Option<region::Polarity>>> {
     let light = cfg.light_pos_m;
     let mut pol = Vec::with_capacity(models.len());
@@ -479,6 +479,36 @@ fn refine_regions(
             None => pol.push(None),
         }
     }
+    // fragments of one object (several thesis contours) grow into the same region: keep the
+    // largest of regions that contain each other's centroid
+    let n = models.len();
+    let mut keep = vec![true; n];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| models[b].area_px.total_cmp(&models[a].area_px));
+    for (k, &i) in order.iter().enumerate() {
+        if !keep[i] {
+            continue;
+        }
+        let ci = opencv::core::Vector::<opencv::core::Point>::from_slice(&models[i].contour);
+        for &j in &order[k + 1..] {
+            if !keep[j] {
+                continue;
+            }
+            let c = models[j].centroid_px;
+            let inside = opencv::imgproc::point_polygon_test(
+                &ci,
+                opencv::core::Point2f::new(c[0] as f32, c[1] as f32),
+                false,
+            )? >= 0.0;
+            if inside {
+                keep[j] = false;
+            }
+        }
+    }
+    let mut it = keep.iter();
+    models.retain(|_| *it.next().unwrap_or(&true));
+    let mut it = keep.iter();
+    pol.retain(|_| *it.next().unwrap_or(&true));
     Ok(pol)
 }
 

@@ -259,7 +259,7 @@ pub fn object_region(
     // the searched box, search again in the region's box
     let mut search = obj.bbox;
     let mut out = None;
-    for _ in 0..3 {
+    for _ in 0..6 {
         let Some(r) = object_region_in(gray, obj, search, p)? else {
             break;
         };
@@ -272,9 +272,10 @@ pub fn object_region(
         if !grows {
             break;
         }
-        let (x0, y0) = ((rb.x - 8).max(0), (rb.y - 8).max(0));
-        let x1 = (rb.x + rb.width + 8).min(gray.cols());
-        let y1 = (rb.y + rb.height + 8).min(gray.rows());
+        let g = 24;
+        let (x0, y0) = ((rb.x - g).max(0), (rb.y - g).max(0));
+        let x1 = (rb.x + rb.width + g).min(gray.cols());
+        let y1 = (rb.y + rb.height + g).min(gray.rows());
         search = Rect::new(x0, y0, x1 - x0, y1 - y0);
     }
     Ok(out)
@@ -404,4 +405,110 @@ pub fn apply(obj: &mut ObjectModel, contour: Vec<Point>) -> opencv::Result<()> {
     obj.box_corners_px = pts.map(|p| [p.x as f64, p.y as f64]);
     obj.contour = contour;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A table of grey 150 with a gentle gradient and deterministic texture, one rectangle
+    /// [x0, x1) × [y0, y1) of grey `obj`, and its shadow (grey `shadow`) offset by `sh` pixels.
+    fn scene(obj: u8, shadow: u8, rect: (i32, i32, i32, i32), sh: (i32, i32)) -> Mat {
+        let (w, h) = (320, 240);
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let (x0, y0, x1, y1) = rect;
+        for r in 0..h {
+            for c in 0..w {
+                let tex = ((c * 7 + r * 13) % 5) as f64 - 2.0;
+                let mut v = 140.0 + 0.05 * c as f64 + tex;
+                let in_obj = c >= x0 && c < x1 && r >= y0 && r < y1;
+                let in_sh = c >= x0 + sh.0 && c < x1 + sh.0 && r >= y0 + sh.1 && r < y1 + sh.1;
+                if in_obj {
+                    v = obj as f64 + tex;
+                } else if in_sh {
+                    v = shadow as f64 + tex;
+                }
+                *m.at_2d_mut::<u8>(r, c).unwrap() = v.clamp(0.0, 255.0) as u8;
+            }
+        }
+        m
+    }
+
+    fn model_of(contour: Vec<Point>) -> ObjectModel {
+        let cv = Vector::<Point>::from_slice(&contour);
+        let bbox = imgproc::bounding_rect(&cv).unwrap();
+        let min_rect = imgproc::min_area_rect(&cv).unwrap();
+        ObjectModel {
+            area_px: imgproc::contour_area(&cv, false).unwrap().max(1.0),
+            contour,
+            bbox,
+            min_rect,
+            box_corners_px: [[0.0; 2]; 4],
+            centroid_px: [bbox.x as f64, bbox.y as f64],
+            touches_border: false,
+        }
+    }
+
+    fn centroid(c: &[Point]) -> [f64; 2] {
+        let mo = imgproc::moments(&Vector::<Point>::from_slice(c), false).unwrap();
+        [mo.m10 / mo.m00, mo.m01 / mo.m00]
+    }
+
+    #[test]
+    fn bright_object_from_an_edge_fragment_is_filled_without_its_shadow() {
+        let g = scene(230, 70, (100, 80, 140, 180), (8, 5));
+        // the thesis contour: only a sliver along the left edge
+        let sliver = vec![
+            Point::new(98, 90),
+            Point::new(101, 90),
+            Point::new(101, 150),
+            Point::new(98, 150),
+        ];
+        let obj = model_of(sliver);
+        let r = object_region(&g, &obj, &RegionParams::default())
+            .unwrap()
+            .expect("a region");
+        assert_eq!(r.polarity, Polarity::Bright);
+        let c = centroid(&r.contour);
+        // true centre (119.5, 129.5) (pixel centres of [100, 140) × [80, 180))
+        assert!(
+            (c[0] - 119.5).abs() < 1.0 && (c[1] - 129.5).abs() < 1.0,
+            "{c:?}"
+        );
+        let a = imgproc::contour_area(&Vector::<Point>::from_slice(&r.contour), false).unwrap();
+        assert!((a - 40.0 * 100.0).abs() < 0.08 * 4000.0, "area {a}");
+    }
+
+    #[test]
+    fn dark_object_sheds_the_shadow_on_the_side_away_from_the_light() {
+        let g = scene(25, 85, (100, 80, 140, 180), (10, 0));
+        let whole = vec![
+            Point::new(100, 80),
+            Point::new(149, 80),
+            Point::new(149, 179),
+            Point::new(100, 179),
+        ];
+        let obj = model_of(whole);
+        let p = RegionParams {
+            shadow_dir_px: Some([1.0, 0.0]),
+            ..Default::default()
+        };
+        let r = object_region(&g, &obj, &p).unwrap().expect("a region");
+        assert_eq!(r.polarity, Polarity::Dark);
+        assert!(r.shadow_removed);
+        let c = centroid(&r.contour);
+        assert!(
+            (c[0] - 119.5).abs() < 1.0 && (c[1] - 129.5).abs() < 1.0,
+            "{c:?}"
+        );
+        // with the light on the other side the lighter class is not a shadow: kept
+        let p = RegionParams {
+            shadow_dir_px: Some([-1.0, 0.0]),
+            ..Default::default()
+        };
+        let r = object_region(&g, &obj, &p).unwrap().expect("a region");
+        assert!(!r.shadow_removed);
+        let c = centroid(&r.contour);
+        assert!(c[0] > 122.0, "shadow kept: {c:?}");
+    }
 }
