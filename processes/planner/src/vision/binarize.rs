@@ -57,6 +57,40 @@ impl Binarizer {
         offset: f64,
         dst: &mut [u8],
     ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above)
+            unsafe { self.threshold_inv_avx2(src, w, h, block, offset, dst) };
+            return;
+        }
+        self.threshold_inv_body(src, w, h, block, offset, dst);
+    }
+
+    /// The same code compiled for AVX2 (wider vectors; OpenCV dispatches the same way).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn threshold_inv_avx2(
+        &mut self,
+        src: &[u8],
+        w: usize,
+        h: usize,
+        block: u32,
+        offset: f64,
+        dst: &mut [u8],
+    ) {
+        self.threshold_inv_body(src, w, h, block, offset, dst);
+    }
+
+    #[inline(always)]
+    fn threshold_inv_body(
+        &mut self,
+        src: &[u8],
+        w: usize,
+        h: usize,
+        block: u32,
+        offset: f64,
+        dst: &mut [u8],
+    ) {
         assert!(Self::supports(block, 1) && src.len() >= w * h && dst.len() >= w * h);
         let r = (block / 2) as usize;
         let b = block as usize;
@@ -113,27 +147,91 @@ impl Binarizer {
     /// `dst = morphologyEx(src, MORPH_CLOSE, k × k rectangle)` (BORDER_CONSTANT, default value)
     /// for a continuous `w × h` 8-bit image.
     pub fn close(&mut self, src: &[u8], w: usize, h: usize, k: u32, dst: &mut [u8]) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2 (checked just above)
+            unsafe { self.close_avx2(src, w, h, k, dst) };
+            return;
+        }
+        self.close_body(src, w, h, k, dst);
+    }
+
+    /// The same code compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn close_avx2(&mut self, src: &[u8], w: usize, h: usize, k: u32, dst: &mut [u8]) {
+        self.close_body(src, w, h, k, dst);
+    }
+
+    #[inline(always)]
+    fn close_body(&mut self, src: &[u8], w: usize, h: usize, k: u32, dst: &mut [u8]) {
         assert!((1..=63).contains(&k) && src.len() >= w * h && dst.len() >= w * h);
         let mut bin = std::mem::take(&mut self.bin);
-        bin.clear();
-        bin.resize(w * h, 0);
+        bin.resize(w * h, 0); // every pixel is written below
         self.morph(src, w, h, k as usize, true, &mut bin);
         self.morph(&bin, w, h, k as usize, false, dst);
         self.bin = bin;
     }
 
-    /// One rectangular dilation (`max`) or erosion; out-of-image pixels are ignored.
+    /// One rectangular dilation (`max`) or erosion; out-of-image pixels are ignored. Maximum and
+    /// minimum are idempotent, so instead the window is clamped to the image (a border pixel
+    /// counted twice changes nothing).
+    #[inline(always)]
     fn morph(&mut self, src: &[u8], w: usize, h: usize, k: usize, max: bool, dst: &mut [u8]) {
-        let a = k / 2;
-        let neutral = if max { 0u8 } else { 255u8 };
-        let op = |x: u8, y: u8| if max { x.max(y) } else { x.min(y) };
-        // horizontal pass into tmp
-        self.tmp.clear();
-        self.tmp.resize(w * h, 0);
-        self.row.clear();
-        self.row.resize(w + k, neutral);
+        match (k, max) {
+            (3, true) => self.morph_k::<3, true>(src, w, h, dst),
+            (3, false) => self.morph_k::<3, false>(src, w, h, dst),
+            (5, true) => self.morph_k::<5, true>(src, w, h, dst),
+            (5, false) => self.morph_k::<5, false>(src, w, h, dst),
+            (7, true) => self.morph_k::<7, true>(src, w, h, dst),
+            (7, false) => self.morph_k::<7, false>(src, w, h, dst),
+            _ => self.morph_any(src, w, h, k, max, dst),
+        }
+    }
+
+    /// [`Self::morph`] for a kernel size known at compile time (one pass per direction, each
+    /// output pixel combines K inputs in registers).
+    #[inline(always)]
+    fn morph_k<const K: usize, const MAX: bool>(
+        &mut self,
+        src: &[u8],
+        w: usize,
+        h: usize,
+        dst: &mut [u8],
+    ) {
+        let a = K / 2;
+        self.tmp.resize(w * h, 0); // every pixel is written below
+        self.row.resize(w + K - 1, 0);
         for y in 0..h {
-            self.row[a..a + w].copy_from_slice(&src[y * w..(y + 1) * w]);
+            let s = &src[y * w..(y + 1) * w];
+            self.row[..a].fill(s[0]);
+            self.row[a..a + w].copy_from_slice(s);
+            self.row[a + w..].fill(s[w - 1]);
+            let row = &self.row;
+            let ins: [&[u8]; K] = std::array::from_fn(|i| &row[i..i + w]);
+            combine::<K, MAX>(ins, &mut self.tmp[y * w..(y + 1) * w]);
+        }
+        for y in 0..h {
+            let tmp = &self.tmp;
+            let ins: [&[u8]; K] = std::array::from_fn(|i| {
+                let yy = (y + i).saturating_sub(a).min(h - 1);
+                &tmp[yy * w..(yy + 1) * w]
+            });
+            combine::<K, MAX>(ins, &mut dst[y * w..(y + 1) * w]);
+        }
+    }
+
+    /// [`Self::morph`] for any kernel size.
+    fn morph_any(&mut self, src: &[u8], w: usize, h: usize, k: usize, max: bool, dst: &mut [u8]) {
+        let a = k / 2;
+        let op = |x: u8, y: u8| if max { x.max(y) } else { x.min(y) };
+        self.tmp.resize(w * h, 0); // every pixel is written below
+        self.row.resize(w + k - 1, 0);
+        for y in 0..h {
+            let s = &src[y * w..(y + 1) * w];
+            self.row[..a].fill(s[0]);
+            self.row[a..a + w].copy_from_slice(s);
+            self.row[a + w..].fill(s[w - 1]);
             let out = &mut self.tmp[y * w..(y + 1) * w];
             out.copy_from_slice(&self.row[..w]);
             for i in 1..k {
@@ -142,18 +240,33 @@ impl Binarizer {
                 }
             }
         }
-        // vertical pass into dst
         for y in 0..h {
-            let lo = y.saturating_sub(a);
-            let hi = (y + k - a).min(h); // exclusive
             let out = &mut dst[y * w..(y + 1) * w];
-            out.copy_from_slice(&self.tmp[lo * w..(lo + 1) * w]);
-            for yy in lo + 1..hi {
+            out.copy_from_slice(&self.tmp[y.saturating_sub(a) * w..][..w]);
+            for i in 1..k {
+                let yy = (y + i).saturating_sub(a).min(h - 1);
                 for (o, &v) in out.iter_mut().zip(&self.tmp[yy * w..(yy + 1) * w]) {
                     *o = op(*o, v);
                 }
             }
         }
+    }
+}
+
+/// `out[x] = max (or min) of ins[i][x]` over the K inputs.
+#[inline(always)]
+fn combine<const K: usize, const MAX: bool>(ins: [&[u8]; K], out: &mut [u8]) {
+    let w = out.len();
+    for s in &ins {
+        assert_eq!(s.len(), w);
+    }
+    for x in 0..w {
+        let mut m = ins[0][x];
+        for s in &ins[1..] {
+            let v = s[x];
+            m = if MAX { m.max(v) } else { m.min(v) };
+        }
+        out[x] = m;
     }
 }
 
@@ -207,10 +320,16 @@ mod tests {
         let mut b = Binarizer::default();
         let mut bin = vec![0u8; w * h];
         let mut closed = vec![0u8; w * h];
+        // the dispatched (AVX2 where available) and the portable build of the same code, each
         // twice: reused buffers must not leak state between frames
-        for _ in 0..2 {
-            b.threshold_inv(gray.data_bytes().unwrap(), w, h, block, offset, &mut bin);
-            b.close(&bin, w, h, k, &mut closed);
+        for round in 0..4 {
+            if round < 2 {
+                b.threshold_inv(gray.data_bytes().unwrap(), w, h, block, offset, &mut bin);
+                b.close(&bin, w, h, k, &mut closed);
+            } else {
+                b.threshold_inv_body(gray.data_bytes().unwrap(), w, h, block, offset, &mut bin);
+                b.close_body(&bin, w, h, k, &mut closed);
+            }
             let bad = bin.iter().zip(&ref_bin).position(|(a, b)| a != b);
             assert!(
                 bad.is_none(),
@@ -251,7 +370,14 @@ mod tests {
         {
             for smooth in [false, true] {
                 let g = random_image(w, h, seed as u64, smooth);
-                for (block, offset, k) in [(5, 7.0, 5), (3, 0.0, 3), (7, 2.5, 4), (15, -3.0, 1)] {
+                for (block, offset, k) in [
+                    (5, 7.0, 5),
+                    (3, 0.0, 3),
+                    (7, 2.5, 4),
+                    (15, -3.0, 1),
+                    (9, 1.0, 7),
+                    (5, 7.9, 6),
+                ] {
                     check(&g, block, offset, k, &format!("{w}×{h} smooth={smooth}"));
                 }
             }

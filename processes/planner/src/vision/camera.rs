@@ -123,6 +123,9 @@ impl CameraJson {
     }
 }
 
+/// Iterations of the undistortion.
+pub const UNDISTORT_ITERATIONS: usize = 20;
+
 /// A camera over the table, ready for pixel ↔ table conversions.
 #[derive(Debug, Clone)]
 pub struct Camera {
@@ -137,6 +140,8 @@ pub struct Camera {
     pub t_table_camera: Isometry3<f64>,
     /// Camera centre in table coordinates.
     pub centre_table: Point3<f64>,
+    /// table → camera (the inverse of `t_table_camera`, kept for `table_to_pixel`).
+    t_camera_table: Isometry3<f64>,
 }
 
 impl Camera {
@@ -187,6 +192,7 @@ impl Camera {
             t_base_table,
             t_table_camera,
             centre_table,
+            t_camera_table: t_table_camera.inverse(),
         };
         if centre_table.z <= 0.01 {
             return Err(CameraError::NoTable {
@@ -211,7 +217,9 @@ impl Camera {
         Ok(cam)
     }
 
-    /// Pixel → normalised undistorted image coordinates (OpenCV's iterative inversion).
+    /// Pixel → normalised undistorted image coordinates (OpenCV's iterative inversion, at most
+    /// [`UNDISTORT_ITERATIONS`] steps; it stops early only at an exact fixed point, so the result
+    /// is the same as after all of them).
     pub fn undistort(&self, u: f64, v: f64) -> (f64, f64) {
         let [k1, k2, p1, p2, k3] = self.dist;
         let x0 = (u - self.cx) / self.fx;
@@ -220,13 +228,17 @@ impl Camera {
             return (x0, y0);
         }
         let (mut x, mut y) = (x0, y0);
-        for _ in 0..20 {
+        for _ in 0..UNDISTORT_ITERATIONS {
             let r2 = x * x + y * y;
             let icdist = 1.0 / (1.0 + ((k3 * r2 + k2) * r2 + k1) * r2);
             let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
             let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-            x = (x0 - dx) * icdist;
-            y = (y0 - dy) * icdist;
+            let (nx, ny) = ((x0 - dx) * icdist, (y0 - dy) * icdist);
+            // a fixed point repeats itself bit for bit: the remaining iterations change nothing
+            if nx.to_bits() == x.to_bits() && ny.to_bits() == y.to_bits() {
+                break;
+            }
+            (x, y) = (nx, ny);
         }
         (x, y)
     }
@@ -263,7 +275,7 @@ impl Camera {
 
     /// Projects a table-frame point to pixels (None when behind the camera).
     pub fn table_to_pixel(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
-        let pc = self.t_table_camera.inverse() * p;
+        let pc = self.t_camera_table * p;
         if pc.z <= 1e-6 {
             return None;
         }
@@ -315,6 +327,59 @@ pub(crate) mod tests {
                 "{p:?} vs {x},{y}"
             );
         }
+    }
+
+    /// The undistortion exactly as first written: always every iteration.
+    fn undistort_all_iterations(c: &Camera, u: f64, v: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = c.dist;
+        let x0 = (u - c.cx) / c.fx;
+        let y0 = (v - c.cy) / c.fy;
+        let (mut x, mut y) = (x0, y0);
+        for _ in 0..UNDISTORT_ITERATIONS {
+            let r2 = x * x + y * y;
+            let icdist = 1.0 / (1.0 + ((k3 * r2 + k2) * r2 + k1) * r2);
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            x = (x0 - dx) * icdist;
+            y = (y0 - dy) * icdist;
+        }
+        (x, y)
+    }
+
+    #[test]
+    fn early_stop_undistortion_is_bit_identical() {
+        let mut checked = 0;
+        for dist in [
+            [-0.05, 0.01, 0.0, 0.0, 0.0],
+            [-0.25, 0.08, 1e-3, -5e-4, 0.01],
+            [0.1, -0.02, 0.0, 2e-3, 0.0],
+        ] {
+            let cam = nadir_camera(0.4, dist);
+            for v in (-20..=500).step_by(7) {
+                for u in (-20..=660).step_by(5) {
+                    // integer pixels and sub-pixel positions
+                    for (uu, vv) in [(u as f64, v as f64), (u as f64 + 0.37, v as f64 - 0.61)] {
+                        let a = cam.undistort(uu, vv);
+                        let b = undistort_all_iterations(&cam, uu, vv);
+                        assert_eq!(
+                            (a.0.to_bits(), a.1.to_bits()),
+                            (b.0.to_bits(), b.1.to_bits()),
+                            "pixel ({uu}, {vv}) dist {dist:?}"
+                        );
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 10_000);
+        // table_to_pixel with the kept inverse is the same as inverting each time
+        let cam = nadir_camera(0.4, [-0.05, 0.01, 0.0, 0.0, 0.0]);
+        let p = Point3::new(0.031, -0.047, 0.013);
+        let pc = cam.t_table_camera.inverse() * p;
+        assert_eq!(
+            cam.table_to_pixel(&p),
+            Some(cam.distort(pc.x / pc.z, pc.y / pc.z))
+        );
     }
 
     #[test]

@@ -146,7 +146,7 @@ fn bounding_rect(pts: &[Point]) -> Rect {
 
 /// The objects among the external contours of a `w × h` binary image: size filter, area,
 /// box, centroid and the border flag; sorted larger first, then by position.
-fn objects_from_contours(
+pub(crate) fn objects_from_contours(
     contours: &Vector<Vector<Point>>,
     w: i32,
     h: i32,
