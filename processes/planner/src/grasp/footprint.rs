@@ -40,7 +40,7 @@ pub fn footprint(
     h: f64,
     top_only: bool,
 ) -> opencv::Result<Option<Vec<P2>>> {
-    let simple = simplified_contour(obj, 0.7)?;
+    let simple = simplified_contour(obj, 1.2)?;
     let Some(top) = project(&simple, cam, h) else {
         return Ok(None);
     };

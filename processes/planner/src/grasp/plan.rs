@@ -743,16 +743,18 @@ fn improved_candidates(
                 let ok = perturb
                     .iter()
                     .filter(|(d, dy)| {
-                        quality::evaluate(
-                            &scene,
-                            jaws,
-                            &phys,
-                            geom::add(e.centre, *d),
-                            r.yaw + dy,
-                            Some(e.opening_m),
-                        )
-                        .outcome
-                            == Predicted::Success
+                        let c = geom::add(e.centre, *d);
+                        let o = Some(e.opening_m);
+                        match quality::evaluate(&scene, jaws, &phys, c, r.yaw + dy, o).outcome {
+                            Predicted::Success => true,
+                            // as the judge does: the squeeze turns the object back into the
+                            // jaws' stable orientation, the nominal one's
+                            Predicted::SlipYaw if *dy != 0.0 => {
+                                quality::evaluate(&scene, jaws, &phys, c, r.yaw, o).outcome
+                                    == Predicted::Success
+                            }
+                            _ => false,
+                        }
                     })
                     .count();
                 let frac = ok as f64 / perturb.len() as f64;

@@ -85,7 +85,7 @@ fn block_improved_agrees_and_reports_components() {
         c.score.eval.is_some() && c.score.robust_pass.is_some(),
         "{c:?}"
     );
-    assert!(c.score.robust_pass.unwrap() > 0.7);
+    assert!(c.score.robust_pass.unwrap() > 0.7, "{c:#?}");
 }
 
 #[test]

@@ -214,8 +214,8 @@ fn otsu(hist: &[u64; 256]) -> Option<(usize, f64, f64, f64)> {
 
 /// Separates a dark object's cast shadow: the dark pixels' relative brightness (grey / table)
 /// is split by Otsu; the split is accepted when the classes are clearly apart, the darker class
-/// (the object) holds at least 40 % of the pixels and — when the light direction is known — the
-/// lighter class (the shadow) lies on the shadow side of the darker one. Returns the threshold on
+/// (the object) holds at least 40 % of the pixels and the lighter class (the shadow) lies on the
+/// shadow side of the darker one (so only with a known light direction). Returns the threshold on
 /// the relative brightness (keep pixels at or below it), or `None`.
 fn split_dark_shadow(rel: &[(i32, i32, f64)], shadow_dir: Option<[f64; 2]>) -> Option<f64> {
     let mut hist = [0u64; 256];
@@ -227,7 +227,9 @@ fn split_dark_shadow(rel: &[(i32, i32, f64)], shadow_dir: Option<[f64; 2]>) -> O
         return None;
     }
     let t = thr as f64 / 255.0;
-    if let Some(d) = shadow_dir {
+    // without the light's direction a lighter class may as well be a lit wall: keep everything
+    let d = shadow_dir?;
+    {
         let (mut c0, mut n0, mut c1, mut n1) = ([0.0; 2], 0.0, [0.0; 2], 0.0);
         for &(x, y, q) in rel {
             if q <= t {
