@@ -3,10 +3,12 @@
 
 use super::geom::{self, P2};
 use crate::vision::camera::Camera;
+use crate::vision::hough;
 use crate::vision::model::{self, ObjectModel};
 use opencv::core::{Vec4i, Vector};
 use opencv::imgproc;
 use rt_config::{GraspConfig, HoughParams};
+use std::cell::RefCell;
 
 /// A straight edge in image pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,8 +59,59 @@ fn hough(
     Ok(())
 }
 
-/// Both thesis parameter sets united, on the object's contour pixels.
+fn port_params(p: &HoughParams) -> hough::HoughParams {
+    hough::HoughParams {
+        rho: p.rho_px,
+        theta: p.theta_deg.to_radians(),
+        threshold: p.threshold,
+        min_line_length: p.min_line_length_px,
+        max_line_gap: p.max_line_gap_px,
+    }
+}
+
+thread_local! {
+    static HOUGH: RefCell<hough::HoughP> = RefCell::new(hough::HoughP::default());
+}
+
+/// Both thesis parameter sets united, on the object's contour pixels: OpenCV's `HoughLinesP`
+/// (the port in [`hough`], same segments in the same order) on the contour-pixel image of
+/// [`model::contour_pixel_image`], without building that image.
 pub fn object_segments(obj: &ObjectModel, cfg: &GraspConfig) -> opencv::Result<Vec<Segment>> {
+    let sets = [port_params(&cfg.hough_small), port_params(&cfg.hough_large)];
+    if !sets.iter().all(hough::HoughP::supports) || obj.bbox.width < 1 || obj.bbox.height < 1 {
+        return object_segments_opencv(obj, cfg);
+    }
+    let off = (obj.bbox.x - 2, obj.bbox.y - 2);
+    let (w, h) = (obj.bbox.width + 4, obj.bbox.height + 4);
+    let mut pts = Vec::with_capacity(obj.contour.len());
+    for p in &obj.contour {
+        let (x, y) = (p.x - off.0, p.y - off.1);
+        if x < 0 || y < 0 || x >= w || y >= h {
+            return object_segments_opencv(obj, cfg); // the reference reports the error
+        }
+        pts.push((x, y));
+    }
+    let mut lines = Vec::new();
+    HOUGH.with_borrow_mut(|hp| {
+        for p in &sets {
+            hp.lines(&pts, w as usize, h as usize, p, &mut lines);
+        }
+    });
+    let off = [off.0 as f64, off.1 as f64];
+    Ok(lines
+        .iter()
+        .map(|l| Segment {
+            p0: [l[0] as f64 + off[0], l[1] as f64 + off[1]],
+            p1: [l[2] as f64 + off[0], l[3] as f64 + off[1]],
+        })
+        .collect())
+}
+
+/// [`object_segments`] with OpenCV's `HoughLinesP` on the contour-pixel image: the reference.
+pub fn object_segments_opencv(
+    obj: &ObjectModel,
+    cfg: &GraspConfig,
+) -> opencv::Result<Vec<Segment>> {
     let (img, off) = model::contour_pixel_image(obj)?;
     let off = [off.x as f64, off.y as f64];
     let mut segs = Vec::new();

@@ -1,6 +1,7 @@
 //! The optimised modelling and Hough stages give exactly what the straightforward OpenCV versions
 //! give (same contours, areas, boxes, centroids, border flags and contour-pixel images, hence the
-//! same Hough segments), on synthetic scenes and on frames rendered by the simulator.
+//! same Hough segments from the port as from OpenCV), on synthetic scenes and on frames
+//! rendered by the simulator.
 
 use super::camera::Camera;
 use super::model::{self, ModelTimings, ObjectModel};
@@ -52,6 +53,7 @@ fn check_frame(gray: &Mat, cfg: &GraspConfig, what: &str) -> usize {
         let fast = model::model_objects(gray, cfg, &mut t).unwrap();
         assert_same_models(&fast, &reference, what);
     }
+    let mut n_segs = 0;
     for (i, m) in reference.iter().enumerate() {
         let (img, off) = model::contour_pixel_image(m).unwrap();
         let (ref_img, ref_off) = contour_pixel_image_reference(m);
@@ -61,10 +63,17 @@ fn check_frame(gray: &Mat, cfg: &GraspConfig, what: &str) -> usize {
             ref_img.data_bytes().unwrap(),
             "{what}: object {i} contour pixels"
         );
-        // the Hough segments run on that image: same image, same segments
+        // the Hough port on the contour pixels: OpenCV's segments on that image
         let segs = segments::object_segments(m, cfg).unwrap();
+        let want = segments::object_segments_opencv(m, cfg).unwrap();
+        assert_eq!(segs, want, "{what}: object {i} segments");
         assert_eq!(segs, segments::object_segments(m, cfg).unwrap());
+        n_segs += segs.len();
     }
+    assert!(
+        reference.is_empty() || n_segs > 0,
+        "{what}: no segments to compare"
+    );
     reference.len()
 }
 

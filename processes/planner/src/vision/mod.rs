@@ -4,6 +4,7 @@ pub mod binarize;
 pub mod camera;
 #[cfg(test)]
 mod equivalence;
+pub mod hough;
 pub mod image;
 pub mod model;
 pub mod overlay;
