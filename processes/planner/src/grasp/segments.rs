@@ -77,6 +77,10 @@ thread_local! {
 /// (the port in [`hough`], same segments in the same order) on the contour-pixel image of
 /// [`model::contour_pixel_image`], without building that image.
 pub fn object_segments(obj: &ObjectModel, cfg: &GraspConfig) -> opencv::Result<Vec<Segment>> {
+    #[cfg(test)]
+    if model::reference_paths() {
+        return object_segments_opencv(obj, cfg);
+    }
     let sets = [port_params(&cfg.hough_small), port_params(&cfg.hough_large)];
     if !sets.iter().all(hough::HoughP::supports) || obj.bbox.width < 1 || obj.bbox.height < 1 {
         return object_segments_opencv(obj, cfg);

@@ -235,7 +235,11 @@ impl Camera {
             let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
             let (nx, ny) = ((x0 - dx) * icdist, (y0 - dy) * icdist);
             // a fixed point repeats itself bit for bit: the remaining iterations change nothing
-            if nx.to_bits() == x.to_bits() && ny.to_bits() == y.to_bits() {
+            #[cfg(test)]
+            let stop = !super::model::reference_paths();
+            #[cfg(not(test))]
+            let stop = true;
+            if stop && nx.to_bits() == x.to_bits() && ny.to_bits() == y.to_bits() {
                 break;
             }
             (x, y) = (nx, ny);
@@ -275,6 +279,14 @@ impl Camera {
 
     /// Projects a table-frame point to pixels (None when behind the camera).
     pub fn table_to_pixel(&self, p: &Point3<f64>) -> Option<(f64, f64)> {
+        #[cfg(test)]
+        if super::model::reference_paths() {
+            let pc = self.t_table_camera.inverse() * p;
+            if pc.z <= 1e-6 {
+                return None;
+            }
+            return Some(self.distort(pc.x / pc.z, pc.y / pc.z));
+        }
         let pc = self.t_camera_table * p;
         if pc.z <= 1e-6 {
             return None;

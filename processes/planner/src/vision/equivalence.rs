@@ -1,11 +1,13 @@
 //! The optimised modelling and Hough stages give exactly what the straightforward OpenCV versions
 //! give (same contours, areas, boxes, centroids, border flags and contour-pixel images, hence the
 //! same Hough segments from the port as from OpenCV), on synthetic scenes and on frames
-//! rendered by the simulator.
+//! rendered by the simulator; and whole grasp plans of both methods are the same with the
+//! optimised stages as with the reference ones.
 
 use super::camera::Camera;
 use super::model::{self, ModelTimings, ObjectModel};
 use super::synthetic::{self, Prism, box_prism, disc_prism};
+use crate::grasp::plan::{self, Frame, Method, Params};
 use crate::grasp::segments;
 use opencv::core::{self, Mat, Point, Scalar};
 use opencv::prelude::*;
@@ -77,13 +79,42 @@ fn check_frame(gray: &Mat, cfg: &GraspConfig, what: &str) -> usize {
     reference.len()
 }
 
+/// The plan's JSON without its timings.
+fn plan_json(params: &Params, method: Method, f1: Frame<'_>, f2: Option<Frame<'_>>) -> String {
+    let mut p = plan::plan(params, method, f1, f2).unwrap();
+    p.timings_ms = Default::default();
+    serde_json::to_string(&p).unwrap()
+}
+
+/// Whole plans, both methods (the improved one also with a second frame), with the optimised
+/// stages and with the reference stages.
+fn check_plans(params: &Params, f1: Frame<'_>, f2: Option<Frame<'_>>, what: &str) {
+    let mut runs = vec![(Method::Thesis, None), (Method::Improved, None)];
+    if f2.is_some() {
+        runs.push((Method::Improved, f2));
+    }
+    for (method, second) in runs {
+        let fast = plan_json(params, method, f1, second);
+        model::use_reference_paths(true);
+        let reference = plan_json(params, method, f1, second);
+        model::use_reference_paths(false);
+        assert_eq!(
+            fast,
+            reference,
+            "{what}: {} plan (two frames: {})",
+            method.name(),
+            second.is_some()
+        );
+    }
+}
+
 fn nadir() -> Camera {
     let (json, t) = synthetic::nadir_camera(0.0, 0.0, 0.40, [-0.05, 0.01, 0.0, 0.0, 0.0]);
     Camera::new(&json, t, 640, 480, "test").unwrap()
 }
 
 #[test]
-fn synthetic_scenes_model_identically() {
+fn synthetic_scenes_model_and_plan_identically() {
     let cam = nadir();
     let cfg = GraspConfig::default();
     let scenes: Vec<Vec<Prism>> = vec![
@@ -102,14 +133,24 @@ fn synthetic_scenes_model_identically() {
     for (k, sc) in scenes.iter().enumerate() {
         for seed in [1, 7] {
             let img = synthetic::render(&cam, sc, 185.0, 3.0, seed).unwrap();
-            let n = check_frame(&img, &cfg, &format!("scene {k} seed {seed}"));
+            let what = format!("scene {k} seed {seed}");
+            let n = check_frame(&img, &cfg, &what);
+            let params = Params {
+                grasp: cfg.clone(),
+                jaws: crate::grasp::quality::Jaws::default(),
+            };
+            let f = Frame {
+                gray: &img,
+                camera: &cam,
+            };
+            check_plans(&params, f, None, &what);
             assert!(n >= sc.len().min(1), "scene {k}: {n} objects");
         }
     }
 }
 
 #[test]
-fn rendered_frames_model_identically() {
+fn rendered_frames_model_and_plan_identically() {
     use robot_sim::render::{self, RenderOptions};
     use robot_sim::scene::placement;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -118,6 +159,12 @@ fn rendered_frames_model_identically() {
     let cam_true = render::camera_pose_from_joints(&cfg, &q);
     let setup = render::RenderSetup::from_config(&cfg);
     let view = render::view_region(&setup, &cam_true);
+    let params = Params::from_config(&cfg);
+    let baseline = params.grasp.stereo_baseline_m;
+    let cam_true2 =
+        cam_true * nalgebra::Isometry3::from(nalgebra::Translation3::new(baseline, 0.0, 0.0));
+    let cam1 = crate::eval::planner_camera(&cfg, &q, 0.0).unwrap();
+    let cam2 = crate::eval::planner_camera(&cfg, &q, baseline).unwrap();
     let mut total = 0;
     for (file, n_obj, frames) in [
         ("scenarios/thesis/black-block.toml", 1, 1u64),
@@ -136,17 +183,30 @@ fn rendered_frames_model_identically() {
                 frame_seed: i + 1,
                 ..Default::default()
             };
-            let (img, _) = render::render(&cfg, &s, &cam_true, &opts);
-            let gray = super::image::gray_from_raw(
-                &img.data,
-                img.width as i32,
-                img.height as i32,
-                img.width as usize,
-                super::image::RawFormat::Gray8,
-                "frame",
-            )
-            .unwrap();
-            total += check_frame(&gray, &cfg.grasp, &format!("{file} frame {i}"));
+            let gray_of = |img: &render::GrayImage| {
+                super::image::gray_from_raw(
+                    &img.data,
+                    img.width as i32,
+                    img.height as i32,
+                    img.width as usize,
+                    super::image::RawFormat::Gray8,
+                    "frame",
+                )
+                .unwrap()
+            };
+            let gray = gray_of(&render::render(&cfg, &s, &cam_true, &opts).0);
+            let gray2 = gray_of(&render::render(&cfg, &s, &cam_true2, &opts).0);
+            let what = format!("{file} frame {i}");
+            total += check_frame(&gray, &cfg.grasp, &what);
+            let f1 = Frame {
+                gray: &gray,
+                camera: &cam1,
+            };
+            let f2 = Frame {
+                gray: &gray2,
+                camera: &cam2,
+            };
+            check_plans(&params, f1, Some(f2), &what);
         }
     }
     assert!(

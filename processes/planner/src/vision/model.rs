@@ -49,6 +49,24 @@ thread_local! {
     static SCRATCH: RefCell<Option<Scratch>> = const { RefCell::new(None) };
 }
 
+#[cfg(test)]
+thread_local! {
+    static REFERENCE_PATHS: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Test hook: this thread's modelling, Hough and camera run their straightforward reference
+/// versions (OpenCV calls, every undistortion iteration), for comparing whole plans.
+#[cfg(test)]
+pub(crate) fn use_reference_paths(on: bool) {
+    REFERENCE_PATHS.set(on);
+}
+
+/// Whether [`use_reference_paths`] is on for this thread.
+#[cfg(test)]
+pub(crate) fn reference_paths() -> bool {
+    REFERENCE_PATHS.get()
+}
+
 /// Models every object in a grey 8-bit image.
 ///
 /// The threshold and the CLOSE run in Rust into reused buffers ([`Binarizer`], exactly OpenCV's
@@ -60,6 +78,10 @@ pub fn model_objects(
     timings: &mut ModelTimings,
 ) -> opencv::Result<Vec<ObjectModel>> {
     let (block, k) = (cfg.threshold_block_px, cfg.close_kernel_px);
+    #[cfg(test)]
+    if reference_paths() {
+        return model_objects_opencv(gray, cfg, timings);
+    }
     if gray.typ() != core::CV_8UC1
         || !gray.is_continuous()
         || gray.cols() < 1
