@@ -92,7 +92,14 @@ pub struct ObjectSummary {
     pub successes: u32,
     pub failures: u32,
     pub no_plan: u32,
+    /// True when most trials are oracle-feasible (the oracle is evaluated at every trial's pose).
     pub oracle_feasible: bool,
+    /// Trials whose oracle is feasible (robust oracle p_success ≥ 0.8 at that trial's pose).
+    pub feasible_trials: u32,
+    /// Successes among those trials.
+    pub feasible_successes: u32,
+    /// Trials whose oracle is infeasible (the planner should say "no plan").
+    pub rejection_cases: u32,
     pub oracle_p_success: f64,
     pub p_success_mean: f64,
     /// Mean of oracle p_success − planned p_success.
@@ -330,8 +337,6 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
             .map(|s| s.to_string_lossy().to_string())
             .unwrap_or_default();
         used.push(file.display().to_string());
-        let n_obj = base.objects.len();
-        let mut oracle_cache: BTreeMap<usize, (f64, bool)> = BTreeMap::new();
         for trial in 0..a.trials {
             let mut scene: Scene = base.clone();
             scene.seed = trial_seed(base.seed, trial);
@@ -402,16 +407,10 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                 }
                 let truth_c = objs[ti].centroid();
                 let seed = robust::derive_seed(cfg.judge.seed, scene.seed, &obj.name);
-                // oracle: pose-invariant for single-object scenes, so computed once
-                let (orc_p, feasible) = if n_obj == 1
-                    && let Some(v) = oracle_cache.get(&ti)
-                {
-                    *v
-                } else {
+                // the oracle at this trial's pose: feasibility is decided per trial
+                let (orc_p, feasible) = {
                     let r = oracle::oracle(&jp, &objs, ti, judge_trials, seed);
-                    let v = (r.p_success, r.p_success >= 0.8);
-                    oracle_cache.insert(ti, v);
-                    v
+                    (r.p_success, r.p_success >= 0.8)
                 };
                 let radius_px = {
                     let c3 = nalgebra::Point3::new(truth_c[0], truth_c[1], obj.height_m);
@@ -559,7 +558,10 @@ fn summarise(
         let n = rs.len() as u32;
         let succ = rs.iter().filter(|r| r.success).count() as u32;
         let no_plan = rs.iter().filter(|r| !r.planned).count() as u32;
-        let feasible = rs.iter().filter(|r| r.oracle_feasible).count() * 2 > rs.len();
+        let feasible_trials = rs.iter().filter(|r| r.oracle_feasible).count() as u32;
+        let feasible_successes =
+            rs.iter().filter(|r| r.oracle_feasible && r.success).count() as u32;
+        let feasible = feasible_trials * 2 > n;
         let mut outcomes: BTreeMap<String, u32> = robust::empty_failures();
         outcomes.insert("NO_PLAN".into(), 0);
         for r in &rs {
@@ -583,6 +585,9 @@ fn summarise(
             failures: n - succ,
             no_plan,
             oracle_feasible: feasible,
+            feasible_trials,
+            feasible_successes,
+            rejection_cases: n - feasible_trials,
             oracle_p_success: mean(&|r| r.oracle_p_success),
             p_success_mean: mean(&|r| r.p_success),
             regret_mean: mean(&|r| r.oracle_p_success - r.p_success),
@@ -600,7 +605,7 @@ fn summarise(
     let min_rate = objects
         .iter()
         .filter(|o| o.oracle_feasible)
-        .map(|o| o.successes as f64 / o.trials.max(1) as f64)
+        .map(|o| o.feasible_successes as f64 / o.feasible_trials.max(1) as f64)
         .min_by(f64::total_cmp);
     let border_r = 200.0;
     let mean_mm =
@@ -672,14 +677,14 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
     writeln!(md, "# Grasp evaluation — method `{}`\n", r.method)?;
     writeln!(
         md,
-        "{} trials per object, robust judge with {} Monte-Carlo trials; success = robust p_success ≥ 0.5; feasible = oracle p_success ≥ 0.8.\n",
+        "{} trials per object, robust judge with {} Monte-Carlo trials; success = robust p_success ≥ 0.5; a trial is feasible when the oracle's robust p_success at that trial's pose is ≥ 0.8 (an object is marked feasible when most of its trials are).\n",
         r.trials_per_object, r.judge_trials
     )?;
     writeln!(
         md,
-        "| object | successes / failures | no plan | p_success mean | oracle p | feasible | regret | correct rejections | failure outcomes |"
+        "| object | successes / failures | no plan | p_success mean | oracle p | feasible (trials) | successes on feasible trials | regret | correct rejections / cases | failure outcomes |"
     )?;
-    writeln!(md, "|---|---|---|---|---|---|---|---|---|")?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|---|")?;
     for o in &r.objects {
         let fails: Vec<String> = o
             .outcomes
@@ -689,7 +694,7 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
             .collect();
         writeln!(
             md,
-            "| {} | {}/{} | {} | {:.2} | {:.2} | {} | {:.2} | {} | {} |",
+            "| {} | {}/{} | {} | {:.2} | {:.2} | {} ({}/{}) | {}/{} | {:.2} | {}/{} | {} |",
             o.name,
             o.successes,
             o.failures,
@@ -697,8 +702,13 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
             o.p_success_mean,
             o.oracle_p_success,
             if o.oracle_feasible { "yes" } else { "no" },
+            o.feasible_trials,
+            o.trials,
+            o.feasible_successes,
+            o.feasible_trials,
             o.regret_mean,
             o.correct_rejections,
+            o.rejection_cases,
             fails.join(", ")
         )?;
     }
