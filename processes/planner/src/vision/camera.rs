@@ -126,6 +126,45 @@ impl CameraJson {
 /// Iterations of the undistortion.
 pub const UNDISTORT_ITERATIONS: usize = 20;
 
+/// Entries of the per-thread undistortion cache (direct mapped).
+const UNDISTORT_CACHE_SIZE: usize = 1 << 13;
+
+type UndistortKey = (u64, u64, u32);
+
+thread_local! {
+    static UNDISTORT_CACHE: std::cell::RefCell<Vec<(UndistortKey, (f64, f64))>> =
+        const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// The cache slot of a key (splitmix64 finaliser: pixel coordinates differ in their high bits).
+fn undistort_slot(k: UndistortKey) -> usize {
+    let mut z = k.0 ^ k.1.rotate_left(32) ^ u64::from(k.2).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^= z >> 31;
+    z as usize & (UNDISTORT_CACHE_SIZE - 1)
+}
+
+/// A small id per distinct set of intrinsics (fx, fy, cx, cy, dist; exact bits), so cached
+/// undistortions are never shared between different intrinsics; `None` (no caching) once many
+/// different sets were seen.
+fn intrinsics_id(fx: f64, fy: f64, cx: f64, cy: f64, dist: &[f64; 5]) -> Option<u32> {
+    static SEEN: std::sync::Mutex<Vec<[u64; 9]>> = std::sync::Mutex::new(Vec::new());
+    let mut k = [0u64; 9];
+    for (o, v) in k.iter_mut().zip([fx, fy, cx, cy].iter().chain(dist)) {
+        *o = v.to_bits();
+    }
+    let mut seen = SEEN.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(i) = seen.iter().position(|s| *s == k) {
+        return Some(i as u32);
+    }
+    if seen.len() >= 64 {
+        return None;
+    }
+    seen.push(k);
+    Some(seen.len() as u32 - 1)
+}
+
 /// A camera over the table, ready for pixel ↔ table conversions.
 #[derive(Debug, Clone)]
 pub struct Camera {
@@ -142,6 +181,8 @@ pub struct Camera {
     pub centre_table: Point3<f64>,
     /// table → camera (the inverse of `t_table_camera`, kept for `table_to_pixel`).
     t_camera_table: Isometry3<f64>,
+    /// Key of the intrinsics in the undistortion cache.
+    intrinsics_id: Option<u32>,
 }
 
 impl Camera {
@@ -193,6 +234,7 @@ impl Camera {
             t_table_camera,
             centre_table,
             t_camera_table: t_table_camera.inverse(),
+            intrinsics_id: intrinsics_id(json.fx, json.fy, json.cx, json.cy, &json.dist),
         };
         if centre_table.z <= 0.01 {
             return Err(CameraError::NoTable {
@@ -221,6 +263,39 @@ impl Camera {
     /// [`UNDISTORT_ITERATIONS`] steps; it stops early only at an exact fixed point, so the result
     /// is the same as after all of them).
     pub fn undistort(&self, u: f64, v: f64) -> (f64, f64) {
+        if self.dist == [0.0; 5] {
+            return ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        }
+        #[cfg(test)]
+        if super::model::reference_paths() {
+            return self.undistort_uncached(u, v);
+        }
+        let Some(id) = self.intrinsics_id else {
+            return self.undistort_uncached(u, v);
+        };
+        // the planner projects the same outline pixels many times (heights, both frames):
+        // remember recent results, per thread, keyed by the exact inputs
+        let key = (u.to_bits(), v.to_bits(), id);
+        let slot = undistort_slot(key);
+        UNDISTORT_CACHE.with_borrow_mut(|cache| {
+            if cache.is_empty() {
+                cache.resize(
+                    UNDISTORT_CACHE_SIZE,
+                    ((u64::MAX, u64::MAX, u32::MAX), (0.0, 0.0)),
+                );
+            }
+            let e = &mut cache[slot];
+            if e.0 == key {
+                return e.1;
+            }
+            let r = self.undistort_uncached(u, v);
+            *e = (key, r);
+            r
+        })
+    }
+
+    /// [`Self::undistort`] without the cache.
+    fn undistort_uncached(&self, u: f64, v: f64) -> (f64, f64) {
         let [k1, k2, p1, p2, k3] = self.dist;
         let x0 = (u - self.cx) / self.fx;
         let y0 = (v - self.cy) / self.fy;
@@ -359,7 +434,7 @@ pub(crate) mod tests {
     }
 
     #[test]
-    fn early_stop_undistortion_is_bit_identical() {
+    fn early_stop_and_cached_undistortion_is_bit_identical() {
         let mut checked = 0;
         for dist in [
             [-0.05, 0.01, 0.0, 0.0, 0.0],
@@ -373,6 +448,12 @@ pub(crate) mod tests {
                     for (uu, vv) in [(u as f64, v as f64), (u as f64 + 0.37, v as f64 - 0.61)] {
                         let a = cam.undistort(uu, vv);
                         let b = undistort_all_iterations(&cam, uu, vv);
+                        // again: now from the cache
+                        let c = cam.undistort(uu, vv);
+                        assert_eq!(
+                            (a.0.to_bits(), a.1.to_bits()),
+                            (c.0.to_bits(), c.1.to_bits())
+                        );
                         assert_eq!(
                             (a.0.to_bits(), a.1.to_bits()),
                             (b.0.to_bits(), b.1.to_bits()),
