@@ -6,6 +6,36 @@ use crate::grasp::geom::{self, P2};
 use crate::grasp::quality::Jaws;
 use robot_sim::judge::Grasp;
 
+/// Areas (m²) of `a` and of `a ∩ b` for two simple polygons, by sampling a grid of `res` metres
+/// over `a`'s bounds.
+pub fn overlap(a: &[P2], b: &[P2], res: f64) -> (f64, f64) {
+    if a.len() < 3 || b.len() < 3 {
+        return (0.0, 0.0);
+    }
+    let ba = geom::bounds(a);
+    let bb = geom::bounds(b);
+    if ba[2] < bb[0] || bb[2] < ba[0] || ba[3] < bb[1] || bb[3] < ba[1] {
+        return (geom::signed_area(a).abs(), 0.0);
+    }
+    let nx = ((ba[2] - ba[0]) / res).ceil() as usize;
+    let ny = ((ba[3] - ba[1]) / res).ceil() as usize;
+    let (mut na, mut inter) = (0usize, 0usize);
+    for j in 0..ny {
+        let y = ba[1] + (j as f64 + 0.5) * res;
+        for i in 0..nx {
+            let x = ba[0] + (i as f64 + 0.5) * res;
+            if geom::contains(a, [x, y]) {
+                na += 1;
+                if x >= bb[0] && x <= bb[2] && y >= bb[1] && y <= bb[3] && geom::contains(b, [x, y])
+                {
+                    inter += 1;
+                }
+            }
+        }
+    }
+    (na as f64 * res * res, inter as f64 * res * res)
+}
+
 /// Intersection over union of two simple polygons, by sampling a grid of `res` metres.
 pub fn iou(a: &[P2], b: &[P2], res: f64) -> f64 {
     if a.len() < 3 || b.len() < 3 {

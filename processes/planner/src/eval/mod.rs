@@ -244,21 +244,43 @@ fn gray_mat(img: &render::GrayImage) -> Result<opencv::core::Mat> {
     )?)
 }
 
-/// The plan object that is the target: nearest table centroid within 4 cm.
-fn match_object(p: &GraspPlan, target_centroid: [f64; 2]) -> Option<usize> {
-    p.objects
+/// The plan object that is the target: the one whose estimated outline (footprint, else table
+/// box) lies mostly (≥ half its area) on the target's true polygon, with the largest overlap;
+/// else the nearest table centroid within 4 cm. (A long object segmented only in part has its
+/// estimated centroid far from the true one, but the plan is still for it.)
+fn match_object(
+    p: &GraspPlan,
+    target_poly: &[[f64; 2]],
+    target_centroid: [f64; 2],
+) -> Option<usize> {
+    let by_overlap = p
+        .objects
         .iter()
         .filter_map(|o| {
-            o.centroid_table_m.map(|c| {
-                (
-                    o.index,
-                    (c[0] - target_centroid[0]).hypot(c[1] - target_centroid[1]),
-                )
-            })
+            let est: Vec<[f64; 2]> = o
+                .footprint_table_m
+                .clone()
+                .or_else(|| o.min_area_box_table_m.map(|b| b.to_vec()))?;
+            let (area, inter) = diag::overlap(&est, target_poly, 0.001);
+            (area > 0.0 && inter >= 0.5 * area).then_some((o.index, inter))
         })
-        .filter(|(_, d)| *d < 0.04)
-        .min_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(i, _)| i)
+        .max_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| i);
+    by_overlap.or_else(|| {
+        p.objects
+            .iter()
+            .filter_map(|o| {
+                o.centroid_table_m.map(|c| {
+                    (
+                        o.index,
+                        (c[0] - target_centroid[0]).hypot(c[1] - target_centroid[1]),
+                    )
+                })
+            })
+            .filter(|(_, d)| *d < 0.04)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+    })
 }
 
 fn centre_error(jp: &JudgeParams, objs: &[JudgeObject], target: usize, g: &Grasp) -> Option<f64> {
@@ -418,7 +440,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                         .map(|(u, v)| (u - cam1.cx).hypot(v - cam1.cy))
                         .unwrap_or(0.0)
                 };
-                let matched = match_object(&p, truth_c);
+                let matched = match_object(&p, &objs[ti].polygon_m, truth_c);
                 let planned = matched.and_then(|i| grasp_of(&p, i));
                 let (p_success, outcome, failure, centre_err) = match &planned {
                     Some((g, _)) => {
@@ -440,7 +462,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     None => (0.0, "NO_PLAN".to_string(), None, None),
                 };
                 let centre_error_mono_m = mono.as_ref().and_then(|m| {
-                    let i = match_object(m, truth_c)?;
+                    let i = match_object(m, &objs[ti].polygon_m, truth_c)?;
                     let (g, _) = grasp_of(m, i)?;
                     centre_error(&jp, &objs, ti, &g)
                 });

@@ -60,6 +60,10 @@ pub struct Region {
     pub table_sigma: f64,
     /// Whether a cast shadow was separated from a dark object.
     pub shadow_removed: bool,
+    /// Bounding box of the largest bright and the largest dark component together (the latter
+    /// when it is at least a fifth of the former): where the search grows to, so that an object
+    /// first seen only by its dark wall finds its bright top (and the other way round).
+    pub extent_px: Rect,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -106,12 +110,17 @@ fn table_model(gray: &Mat, roi: Rect, ring: i32) -> opencv::Result<Option<([f64;
     if s.len() < 30 {
         return Ok(None);
     }
-    let mut plane = match fit_plane(&s) {
-        Some(p) => p,
-        None => return Ok(None),
+    if fit_plane(&s).is_none() {
+        return Ok(None);
+    }
+    // start from the ring's median (a flat table): up to half the ring may be object pixels
+    // (a large object cut by the box), which would tilt a least-squares start
+    let mut plane = {
+        let mut v: Vec<f64> = s.iter().map(|q| q.2).collect();
+        [median(&mut v), 0.0, 0.0]
     };
     let mut sigma = 0.0;
-    for _ in 0..3 {
+    for _ in 0..4 {
         let mut res: Vec<f64> = s
             .iter()
             .map(|&(x, y, v)| (v - (plane[0] + plane[1] * x + plane[2] * y)).abs())
@@ -265,7 +274,7 @@ pub fn object_region(
         let Some(r) = object_region_in(gray, obj, search, p)? else {
             break;
         };
-        let rb = imgproc::bounding_rect(&Vector::<Point>::from_slice(&r.contour))?;
+        let rb = r.extent_px;
         let grows = rb.x <= search.x - 2
             || rb.y <= search.y - 2
             || rb.x + rb.width >= search.x + search.width + 2
@@ -347,6 +356,16 @@ fn object_region_in(
     let ad = cd.first().map(|c| c.0).unwrap_or(0.0);
     let table_grey =
         plane[0] + plane[1] * (roi.width as f64 / 2.0) + plane[2] * (roi.height as f64 / 2.0);
+    let mut extent_pts: Vec<Point> = Vec::new();
+    let major = ab.max(ad);
+    for (a, c) in [(ab, cb.first()), (ad, cd.first())] {
+        if let Some((_, c)) = c
+            && a >= 0.2 * major
+        {
+            extent_pts.extend_from_slice(c);
+        }
+    }
+    let extent_px = imgproc::bounding_rect(&Vector::<Point>::from_slice(&extent_pts))?;
     let (polarity, mut best, mut shadow_removed) = if ab >= 0.5 * ad && ab > 0.0 {
         (Polarity::Bright, cb.into_iter().next(), false)
     } else if ad > 0.0 {
@@ -388,6 +407,7 @@ fn object_region_in(
         table_grey,
         table_sigma: sigma,
         shadow_removed,
+        extent_px,
     }))
 }
 
@@ -479,6 +499,29 @@ mod tests {
         );
         let a = imgproc::contour_area(&Vector::<Point>::from_slice(&r.contour), false).unwrap();
         assert!((a - 40.0 * 100.0).abs() < 0.08 * 4000.0, "area {a}");
+    }
+
+    #[test]
+    fn bright_object_found_from_its_dark_wall_alone() {
+        // the thesis contour is the dark band beside a bright top (its wall / shadow): the search
+        // must grow into the bright top instead of keeping the band
+        let g = scene(230, 70, (100, 80, 140, 180), (8, 0));
+        let band = vec![
+            Point::new(140, 80),
+            Point::new(147, 80),
+            Point::new(147, 179),
+            Point::new(140, 179),
+        ];
+        let obj = model_of(band);
+        let r = object_region(&g, &obj, &RegionParams::default())
+            .unwrap()
+            .expect("a region");
+        assert_eq!(r.polarity, Polarity::Bright);
+        let c = centroid(&r.contour);
+        assert!(
+            (c[0] - 119.5).abs() < 1.0 && (c[1] - 129.5).abs() < 1.0,
+            "{c:?}"
+        );
     }
 
     #[test]
