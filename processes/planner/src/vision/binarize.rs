@@ -23,6 +23,9 @@ pub struct Binarizer {
     row: Vec<u8>,
     bin: Vec<u8>,
     tmp: Vec<u8>,
+    bits: Vec<u64>,
+    h5: Vec<u64>,
+    s2: Vec<u64>,
 }
 
 /// OpenCV's fixed-point division of a box sum by `d` (`ColumnSum<ushort, uchar>`).
@@ -171,6 +174,88 @@ impl Binarizer {
         self.morph(src, w, h, k as usize, true, &mut bin);
         self.morph(&bin, w, h, k as usize, false, dst);
         self.bin = bin;
+    }
+
+    /// Clears every 8-connected foreground component of a binary `w × h` image that lies inside
+    /// the 3 × 3 block around one of its pixels (no foreground pixel at Chebyshev distance 2).
+    ///
+    /// Such a speck encloses at most 4 square pixels and has no hole that could hold another
+    /// component, so removing it changes no other external contour (a contour depends only on its
+    /// own component's pixels; whether it is outermost only on the holes of others) and no object
+    /// with `min_object_area_px > 4`. `findContours` then traces the objects, not the texture
+    /// noise: on rendered frames ~90 % of the external contours are such specks. Works on the
+    /// image packed into bits (64 pixels per word), so it costs little next to `findContours`.
+    pub fn remove_specks(&mut self, img: &mut [u8], w: usize, h: usize) {
+        assert!(img.len() >= w * h);
+        let words = w.div_ceil(64);
+        // the foreground as bits (bit x of a row = pixel x; the image holds 0 or 255)
+        self.bits.clear();
+        self.bits.resize(h * words, 0);
+        for y in 0..h {
+            let row = &img[y * w..(y + 1) * w];
+            let out = &mut self.bits[y * words..(y + 1) * words];
+            let mut blocks = row.chunks_exact(64);
+            for (o, b) in out.iter_mut().zip(blocks.by_ref()) {
+                let mut word = 0u64;
+                for (k, c) in b.chunks_exact(8).enumerate() {
+                    let v = u64::from_le_bytes(c.try_into().expect("8 bytes"));
+                    // the top bit of each byte gathered into one byte (byte k → bit k)
+                    let packed =
+                        ((v & 0x8080_8080_8080_8080).wrapping_mul(0x0002_0408_1020_4081)) >> 56;
+                    word |= packed << (8 * k);
+                }
+                *o = word;
+            }
+            let done = w - blocks.remainder().len();
+            for (k, &v) in blocks.remainder().iter().enumerate() {
+                if v != 0 {
+                    let x = done + k;
+                    out[x / 64] |= 1 << (x % 64);
+                }
+            }
+        }
+        // per row: h5 = any of x−2..x+2, s = x−2 or x+2 (outside the image is background)
+        self.h5.clear();
+        self.h5.resize(h * words, 0);
+        self.s2.clear();
+        self.s2.resize(h * words, 0);
+        for y in 0..h {
+            let r = &self.bits[y * words..(y + 1) * words];
+            for i in 0..words {
+                let prev = if i > 0 { r[i - 1] } else { 0 };
+                let next = if i + 1 < words { r[i + 1] } else { 0 };
+                let left = |s: u32| (r[i] << s) | (prev >> (64 - s)); // bit x = pixel x − s
+                let right = |s: u32| (r[i] >> s) | (next << (64 - s)); // bit x = pixel x + s
+                self.s2[y * words + i] = left(2) | right(2);
+                self.h5[y * words + i] = left(2) | left(1) | r[i] | right(1) | right(2);
+            }
+        }
+        let row = |buf: &[u64], y: isize, i: usize| -> u64 {
+            if y < 0 || y >= h as isize {
+                0
+            } else {
+                buf[y as usize * words + i]
+            }
+        };
+        for y in 0..h {
+            let yi = y as isize;
+            for i in 0..words {
+                let ring = row(&self.h5, yi - 2, i)
+                    | row(&self.h5, yi + 2, i)
+                    | row(&self.s2, yi - 1, i)
+                    | row(&self.s2, yi, i)
+                    | row(&self.s2, yi + 1, i);
+                let mut m = self.bits[y * words + i] & !ring;
+                // each clears only its own component's pixels (all within its 3 × 3 block)
+                while m != 0 {
+                    let x = i * 64 + m.trailing_zeros() as usize;
+                    m &= m - 1;
+                    for yy in y.saturating_sub(1)..(y + 2).min(h) {
+                        img[yy * w + x.saturating_sub(1)..yy * w + (x + 2).min(w)].fill(0);
+                    }
+                }
+            }
+        }
     }
 
     /// One rectangular dilation (`max`) or erosion; out-of-image pixels are ignored. Maximum and
@@ -397,6 +482,79 @@ mod tests {
         ];
         let img = synthetic::render(&cam, &prisms, 185.0, 3.0, 1).unwrap();
         check(&img, 5, 7.0, 5, "synthetic");
+    }
+
+    /// External contours that can be objects (≥ 8 points, area > 4 px²), in OpenCV's order.
+    fn object_contours(img: &[u8], w: usize, h: usize) -> Vec<Vec<Point>> {
+        let mut m =
+            Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC1, 0.0.into()).unwrap();
+        m.data_bytes_mut().unwrap().copy_from_slice(img);
+        let mut cs = opencv::core::Vector::<opencv::core::Vector<Point>>::new();
+        imgproc::find_contours(
+            &m,
+            &mut cs,
+            imgproc::RETR_EXTERNAL,
+            imgproc::CHAIN_APPROX_NONE,
+            Point::new(0, 0),
+        )
+        .unwrap();
+        cs.iter()
+            .filter(|c| c.len() >= 8 && imgproc::contour_area(c, false).unwrap() > 4.0)
+            .map(|c| c.to_vec())
+            .collect()
+    }
+
+    #[test]
+    fn speck_removal_keeps_every_possible_object() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut removed_any = 0;
+        for case in 0..40 {
+            let (w, h) = (rng.random_range(5..120usize), rng.random_range(5..90usize));
+            let density = [0.02, 0.08, 0.2, 0.35, 0.5][case % 5];
+            let mut img: Vec<u8> = (0..w * h)
+                .map(|_| if rng.random_bool(density) { 255 } else { 0 })
+                .collect();
+            // rings around single dots and around specks (holes holding components)
+            for _ in 0..3 {
+                let (cx, cy) = (rng.random_range(3..w.max(4)), rng.random_range(3..h.max(4)));
+                for (dx, dy) in [(-2i32, -2i32), (-1, -2), (0, -2), (1, -2), (2, -2), (2, -1)]
+                    .iter()
+                    .chain(&[(2, 0), (2, 1), (2, 2), (1, 2), (0, 2), (-1, 2), (-2, 2)])
+                    .chain(&[(-2, 1), (-2, 0), (-2, -1)])
+                {
+                    let (x, y) = (cx as i32 + dx, cy as i32 + dy);
+                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                        img[y as usize * w + x as usize] = 255;
+                    }
+                }
+                for (dx, dy) in [(-1i32, -1i32), (0, -1), (1, -1), (-1, 0), (1, 0)]
+                    .iter()
+                    .chain(&[(-1, 1), (0, 1), (1, 1)])
+                {
+                    let (x, y) = (cx as i32 + dx, cy as i32 + dy);
+                    if x >= 0 && y >= 0 && (x as usize) < w && (y as usize) < h {
+                        img[y as usize * w + x as usize] = 0;
+                    }
+                }
+                if cy < h && cx < w {
+                    img[cy * w + cx] = 255;
+                }
+            }
+            let want = object_contours(&img, w, h);
+            let mut b = Binarizer::default();
+            let mut a = img.clone();
+            b.remove_specks(&mut a, w, h);
+            assert_eq!(
+                object_contours(&a, w, h),
+                want,
+                "case {case} ({w}×{h}, {density})"
+            );
+            removed_any += img.iter().zip(&a).filter(|(x, y)| x != y).count();
+        }
+        assert!(
+            removed_any > 100,
+            "the test removed only {removed_any} pixels"
+        );
     }
 
     #[test]

@@ -70,7 +70,8 @@ pub(crate) fn reference_paths() -> bool {
 /// Models every object in a grey 8-bit image.
 ///
 /// The threshold and the CLOSE run in Rust into reused buffers ([`Binarizer`], exactly OpenCV's
-/// arithmetic); contours come from OpenCV's `findContours`. The result is identical to
+/// arithmetic); contours come from OpenCV's `findContours`, after the specks that can be no
+/// object are cleared ([`Binarizer::remove_specks`]). The result is identical to
 /// [`model_objects_opencv`], the straightforward OpenCV version (tested).
 pub fn model_objects(
     gray: &Mat,
@@ -120,6 +121,11 @@ pub fn model_objects(
         s.binarizer
             .close(&s.bin, wu, hu, k, s.closed.data_bytes_mut()?);
         let t2 = Instant::now();
+        if cfg.min_object_area_px > 4.0 {
+            // specks inside a 3 × 3 block are never objects (≤ 4 px²) nor hold any in a hole
+            s.binarizer
+                .remove_specks(s.closed.data_bytes_mut()?, wu, hu);
+        }
         imgproc::find_contours(
             &s.closed,
             &mut s.contours,
