@@ -212,24 +212,39 @@ pub fn stereo_height(
         let nu = core::count_non_zero(&u)? as f64;
         Ok((nu > 0.0).then_some(ni / nu))
     };
-    let mut best: Option<(f64, f64)> = None;
-    let consider = |h: f64, best: &mut Option<(f64, f64)>| -> opencv::Result<()> {
-        if let Some(v) = iou(h)?
-            && best.is_none_or(|(bv, _)| v > bv)
-        {
-            *best = Some((v, h));
-        }
-        Ok(())
-    };
+    // the top is the highest plane whose overlap is within `PLATEAU_IOU` of the best: a dark
+    // object's silhouette holds table-level edges too (wall bottoms, cast shadow), which keep the
+    // overlap flat from the table up to the top and only then let it fall
+    let mut curve: Vec<(f64, f64)> = Vec::new();
     for k in 0..=30 {
-        consider(k as f64 * 0.005, &mut best)?;
+        let h = k as f64 * 0.005;
+        if let Some(v) = iou(h)? {
+            curve.push((h, v));
+        }
     }
-    let Some((_, h0)) = best else { return Ok(None) };
+    let top = |c: &[(f64, f64)]| -> Option<f64> {
+        let best = c.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+        c.iter()
+            .filter(|p| p.1 >= best - PLATEAU_IOU)
+            .map(|p| p.0)
+            .max_by(f64::total_cmp)
+    };
+    let Some(h0) = top(&curve) else {
+        return Ok(None);
+    };
     for k in -4..=4 {
-        consider((h0 + k as f64 * 0.001).max(0.0), &mut best)?;
+        let h = (h0 + k as f64 * 0.001).max(0.0);
+        if k != 0
+            && let Some(v) = iou(h)?
+        {
+            curve.push((h, v));
+        }
     }
-    Ok(best.map(|(_, h)| h))
+    Ok(top(&curve))
 }
+
+/// Overlap (IoU) below the best that still counts as the plateau of the stereo height scan.
+const PLATEAU_IOU: f64 = 0.006;
 
 /// For every object of frame 1, the height from its match in frame 2 (nearest centroid on the
 /// table plane, within 3 cm).
