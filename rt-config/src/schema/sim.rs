@@ -58,6 +58,11 @@ pub struct SimConfig {
     pub quality: QualityModelConfig,
     /// Fault injection.
     pub faults: FaultConfig,
+    /// Frames per second of robot time the simulated camera renders while the arm is still.
+    pub camera_rate_hz: f64,
+    /// ... and while it moves (the planners look only at rest; in lockstep every frame costs
+    /// wall time).
+    pub camera_moving_rate_hz: f64,
 }
 
 impl Default for SimConfig {
@@ -65,6 +70,8 @@ impl Default for SimConfig {
         Self {
             clock: ClockMode::Lockstep,
             camera: CameraConfig::default(),
+            camera_rate_hz: 15.0,
+            camera_moving_rate_hz: 15.0,
             seed: 1,
             krc: KrcSimConfig::default(),
             quality: QualityModelConfig::default(),
@@ -76,6 +83,13 @@ impl Default for SimConfig {
 impl SimConfig {
     pub(crate) fn validate(&self, c: &mut Checker<'_>) {
         self.camera.validate(&mut c.nested("camera"));
+        c.range("camera_rate_hz", self.camera_rate_hz, 0.1, 120.0);
+        c.range(
+            "camera_moving_rate_hz",
+            self.camera_moving_rate_hz,
+            0.1,
+            120.0,
+        );
         self.krc.validate(&mut c.nested("krc"));
         self.quality.validate(&mut c.nested("quality"));
         self.faults.validate(&mut c.nested("faults"));

@@ -92,7 +92,14 @@ enum State {
 pub struct Person {
     pub params: PersonParams,
     state: State,
+    /// TCP speed low-passed over [`SPEED_FILTER_S`] (a person judges "still" by eye, not by
+    /// one 2 ms cycle of measurement noise), and the time of the last step.
+    speed_mps: f64,
+    last_t: Option<f64>,
 }
+
+/// Time constant of the person's impression of the TCP speed, s.
+const SPEED_FILTER_S: f64 = 0.03;
 
 impl Person {
     /// A person following `params`.
@@ -100,6 +107,8 @@ impl Person {
         Person {
             params,
             state: State::Idle,
+            speed_mps: 0.0,
+            last_t: None,
         }
     }
 
@@ -111,15 +120,28 @@ impl Person {
         }
     }
 
+    /// The robot presents the object at the handover: near it and still — or near it while
+    /// the person already reaches for it (their pull moves the compliant arm a little).
     fn at_handover(&self, v: &PersonView<'_>) -> bool {
         let d = (v.t_base_tool.translation.vector - self.params.t_base_handover.translation.vector)
             .norm();
-        d <= self.params.handover_radius_m && v.tcp_speed_mps <= self.params.still_speed_mps
+        let reaching = matches!(self.state, State::Presented(_));
+        d <= self.params.handover_radius_m
+            && (reaching || self.speed_mps <= self.params.still_speed_mps)
     }
 
     /// Decides this cycle's action.
     pub fn step(&mut self, v: &PersonView<'_>) -> PersonAction {
         let t = v.robot_time_s;
+        let dt = self.last_t.map_or(0.0, |l| (t - l).max(0.0));
+        self.last_t = Some(t);
+        self.speed_mps = if dt > 0.0 {
+            self.speed_mps + (v.tcp_speed_mps - self.speed_mps) * (dt / SPEED_FILTER_S).min(1.0)
+        } else if self.speed_mps == 0.0 {
+            v.tcp_speed_mps
+        } else {
+            self.speed_mps
+        };
         if v.robot_holds && self.at_handover(v) {
             let since = match self.state {
                 State::Presented(s) => s,
@@ -209,6 +231,41 @@ mod tests {
         assert!((last - 20.0).abs() < 1e-9 && last > 15.0);
         // Not holding anything: no pull.
         assert_eq!(p.step(&view(3.0, &at, false)), PersonAction::None);
+    }
+
+    #[test]
+    fn single_cycle_speed_noise_and_the_own_pull_do_not_reset_the_handover() {
+        let mut p = Person::new(params());
+        let at = Isometry3::translation(0.5, 0.0, 0.4);
+        let mut pulled_at = None;
+        for k in 0..1000 {
+            let t = 0.002 * k as f64;
+            // Measurement noise: every fifth cycle reads 0.05 m/s (above still_speed_mps);
+            // once pulled, the compliant arm moves at 0.03 m/s.
+            let v = if pulled_at.is_some() {
+                0.03
+            } else if k % 5 == 0 {
+                0.05
+            } else {
+                0.0
+            };
+            let view = PersonView {
+                robot_time_s: t,
+                t_base_tool: &at,
+                tcp_speed_mps: v,
+                robot_holds: true,
+                objects_on_table: 0,
+                objects_pending: 0,
+            };
+            match p.step(&view) {
+                PersonAction::Pull { .. } => {
+                    pulled_at.get_or_insert(t);
+                }
+                a => assert!(pulled_at.is_none(), "{a:?} at {t} after pulling"),
+            }
+        }
+        let t = pulled_at.expect("pulls");
+        assert!((1.0..1.1).contains(&t), "pulled at {t}");
     }
 
     #[test]

@@ -281,10 +281,13 @@ pub fn worker(ctx: crate::krc::world::WorkerContext) -> Result<()> {
     let node = shared_types::ipc::create_node(&ipc, "robot-sim-camera")?;
     let opts = SimCameraOptions {
         clock_index: (ctx.clock == rt_config::ClockMode::Lockstep).then_some(900),
+        rate_hz: ctx.config.sim.camera_rate_hz,
         ..SimCameraOptions::default()
     };
     let mut p = SimFramePublisher::new(&node, &ctx.config, opts)?;
     let period_ns = (1e9 / opts.rate_hz) as u64;
+    let moving_period_ns = (1e9 / ctx.config.sim.camera_moving_rate_hz) as u64;
+    let mut last_q: Option<[f64; 7]> = None;
     let empty = Scene::from_toml_str(
         "[scene]\n",
         std::path::Path::new("<no scenario>"),
@@ -295,7 +298,16 @@ pub fn worker(ctx: crate::krc::world::WorkerContext) -> Result<()> {
     while !ctx.world.stopping() {
         let snap = ctx.world.wait_newer(cycle, Duration::from_millis(50));
         cycle = snap.cycle;
-        if last_t.is_some_and(|t| snap.robot_time_ns < t + period_ns) {
+        // Moving: the joints changed since the previous snapshot (not since the last frame,
+        // so the first frame at rest comes at the still rate).
+        let moving = last_q.is_some_and(|q| {
+            q.iter()
+                .zip(&snap.q_msr_rad)
+                .any(|(a, b)| (a - b).abs() > opts.still_tolerance_rad)
+        });
+        last_q = Some(snap.q_msr_rad);
+        let period = if moving { moving_period_ns } else { period_ns };
+        if last_t.is_some_and(|t| snap.robot_time_ns < t + period) {
             continue;
         }
         if p.subscribers() == 0 {
