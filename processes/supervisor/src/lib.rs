@@ -4,6 +4,7 @@
 #![allow(clippy::needless_range_loop)] // joint-indexed numeric code reads better with indices
 #![allow(clippy::too_many_arguments)]
 
+pub mod app;
 pub mod demo;
 pub mod gripper;
 pub mod motion;

@@ -53,6 +53,32 @@ enum Cmd {
         #[arg(long)]
         prefix: Option<String>,
     },
+    /// The application on the simulated cell: pick every object of a scenario from the table,
+    /// pack it on the tray, then unpack the tray to the person at the handover; writes
+    /// report.json, report.md, the tray ledger and pictures to --out.
+    Run {
+        /// Config file.
+        #[arg(long, default_value = "config/tidyarm.toml")]
+        config: PathBuf,
+        /// robot-sim scenario (objects on the table).
+        #[arg(long, default_value = "scenarios/thesis/prototype-run.toml")]
+        scenario: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+        /// iceoryx2 prefix (default: unique per process).
+        #[arg(long)]
+        prefix: Option<String>,
+        /// Grasp method: thesis | improved.
+        #[arg(long, default_value = "improved")]
+        method: String,
+        /// Stop picking once this many objects are on the tray.
+        #[arg(long, default_value_t = 16)]
+        max_objects: usize,
+        /// Tray ledger journal (default: OUT/ledger.jsonl, started empty like the simulated tray).
+        #[arg(long)]
+        ledger: Option<PathBuf>,
+    },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
         /// Config file (tool transform, limits).
@@ -100,6 +126,26 @@ fn main() -> Result<()> {
                 config,
                 out,
                 prefix,
+            })?;
+            println!("{}", serde_json::to_string(&report)?);
+        }
+        Cmd::Run {
+            config,
+            scenario,
+            out,
+            prefix,
+            method,
+            max_objects,
+            ledger,
+        } => {
+            let report = supervisor::app::run(&supervisor::app::RunOptions {
+                config,
+                scenario,
+                out,
+                prefix,
+                method,
+                max_objects,
+                ledger,
             })?;
             println!("{}", serde_json::to_string(&report)?);
         }

@@ -97,7 +97,12 @@ impl CellModel {
             table_z_m: t.translation.vector.z,
             tray: cell.tray.t_base_tray.isometry(),
             tray_size_m: cell.tray.size_m,
-            tray_rim_m: cell.tray.rim_height_m,
+            // `rim = false`: a flat tray, nothing stands above its floor.
+            tray_rim_m: if cell.tray.rim {
+                cell.tray.rim_height_m
+            } else {
+                0.0
+            },
             tray_wall_m: 0.005,
             column_radius_m: cell.base_column_radius_m,
             column_height_m: cell.base_column_height_m,
@@ -180,7 +185,11 @@ impl CellModel {
                 true,
             ),
         ];
-        let walls = self.tray_walls();
+        let walls: &[Aabb] = if self.tray_rim_m > 0.0 {
+            &self.tray_walls()
+        } else {
+            &[]
+        };
         let tray_inv = self.tray.inverse();
         let floor = self.tray_floor_z();
         let in_tray_xy = |p: &Vector3<f64>| {
@@ -220,7 +229,7 @@ impl CellModel {
                     });
                 }
                 let local = tray_inv * Point3::from(p);
-                for w in &walls {
+                for w in walls {
                     let d = w.distance(&local.coords);
                     if d < need {
                         return Err(Collision {

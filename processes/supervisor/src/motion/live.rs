@@ -32,14 +32,21 @@ use super::sequence::SequenceMove;
 const KEEPALIVE_HORIZON_S: f64 = 5.0;
 
 /// A child process that is killed when dropped.
-struct ChildProc {
+pub(crate) struct ChildProc {
     name: &'static str,
     child: Child,
     lines: mpsc::Receiver<String>,
+    /// Every stdout line seen so far (a later query may ask for an earlier line).
+    seen: Vec<String>,
 }
 
 impl ChildProc {
-    fn spawn(name: &'static str, exe: &Path, args: &[String], log: &Path) -> Result<Self> {
+    pub(crate) fn spawn(
+        name: &'static str,
+        exe: &Path,
+        args: &[String],
+        log: &Path,
+    ) -> Result<Self> {
         let log_file =
             std::fs::File::create(log).with_context(|| format!("creating {}", log.display()))?;
         let mut child = Command::new(exe)
@@ -64,10 +71,27 @@ impl ChildProc {
             name,
             child,
             lines: rx,
+            seen: Vec::new(),
         })
     }
 
     fn wait_key(&mut self, key: &str, timeout: Duration) -> Result<u64> {
+        let v = self.wait_json(key, timeout)?;
+        v.get(key)
+            .and_then(|x| x.as_u64())
+            .ok_or_else(|| anyhow!("{} printed {key} = {v}, not a number", self.name))
+    }
+
+    /// The first JSON line of stdout with `key` (seen before or arriving within `timeout`).
+    pub(crate) fn wait_json(&mut self, key: &str, timeout: Duration) -> Result<serde_json::Value> {
+        let has = |line: &str| {
+            serde_json::from_str::<serde_json::Value>(line)
+                .ok()
+                .filter(|v| v.get(key).is_some())
+        };
+        if let Some(v) = self.seen.iter().find_map(|l| has(l)) {
+            return Ok(v);
+        }
         let deadline = Instant::now() + timeout;
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
@@ -79,10 +103,10 @@ impl ChildProc {
             }
             match self.lines.recv_timeout(left) {
                 Ok(line) => {
-                    if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
-                        && let Some(n) = v.get(key).and_then(|x| x.as_u64())
-                    {
-                        return Ok(n);
+                    let found = has(&line);
+                    self.seen.push(line);
+                    if let Some(v) = found {
+                        return Ok(v);
                     }
                 }
                 Err(mpsc::RecvTimeoutError::Timeout) => continue,
@@ -96,7 +120,7 @@ impl ChildProc {
         }
     }
 
-    fn terminate(&mut self) {
+    pub(crate) fn terminate(&mut self) {
         // SAFETY: kill(2) on our own child's pid.
         unsafe { libc::kill(self.child.id() as libc::pid_t, libc::SIGTERM) };
         let deadline = Instant::now() + Duration::from_secs(3);
@@ -120,7 +144,7 @@ impl Drop for ChildProc {
 }
 
 /// Finds a workspace binary next to the running one (target/<profile>/).
-fn sibling_binary(name: &str) -> Result<PathBuf> {
+pub(crate) fn sibling_binary(name: &str) -> Result<PathBuf> {
     let me = std::env::current_exe().context("locating the supervisor executable")?;
     let mut dir = me.parent().map(Path::to_path_buf).unwrap_or_default();
     for _ in 0..2 {
@@ -139,6 +163,8 @@ fn sibling_binary(name: &str) -> Result<PathBuf> {
 
 /// The live executor.
 pub struct LiveRun {
+    prefix: String,
+    ipc: iceoryx2::config::Config,
     servo: Option<ChildProc>,
     sim: Option<ChildProc>,
     _node: Node<ipc::Service>,
@@ -160,6 +186,11 @@ pub struct LiveRun {
 impl LiveRun {
     /// Starts fri-servo and robot-sim (lockstep) on a private prefix and waits for command mode.
     pub fn start(opts: &BenchOptions, cfg: &Config) -> Result<Self> {
+        Self::start_with(opts, cfg, &[])
+    }
+
+    /// [`start`](Self::start) with more `robot-sim run` arguments (e.g. `--scenario FILE`).
+    pub fn start_with(opts: &BenchOptions, cfg: &Config, sim_args: &[String]) -> Result<Self> {
         std::fs::create_dir_all(&opts.out)
             .with_context(|| format!("creating {}", opts.out.display()))?;
         let prefix = opts
@@ -204,7 +235,10 @@ impl LiveRun {
                     .join("sim-stats.json")
                     .to_string_lossy()
                     .to_string(),
-            ],
+            ]
+            .into_iter()
+            .chain(sim_args.iter().cloned())
+            .collect::<Vec<_>>(),
             &opts.out.join("robot-sim.log"),
         )?;
         sim.wait_key("krc_port", Duration::from_secs(30))?;
@@ -224,6 +258,8 @@ impl LiveRun {
             .map_err(|e| anyhow!("robot/state subscriber: {e:?}"))?;
         let clock = ClockParticipant::new(&node, "motion-bench", 0).map_err(|e| anyhow!("{e}"))?;
         let mut me = Self {
+            prefix: prefix.clone(),
+            ipc,
             servo: Some(servo),
             sim: Some(sim),
             _node: node,
@@ -253,7 +289,7 @@ impl LiveRun {
     }
 
     /// Newest state (drains the subscriber).
-    fn poll(&mut self) -> Option<RobotState> {
+    pub fn poll(&mut self) -> Option<RobotState> {
         while let Ok(Some(s)) = self.sub.receive() {
             self.last = Some(*s.payload());
         }
@@ -261,7 +297,7 @@ impl LiveRun {
     }
 
     /// Lets robot time advance briefly (idle), then freezes it again (busy) and reads the state.
-    fn tick(&mut self) -> Option<RobotState> {
+    pub fn tick(&mut self) -> Option<RobotState> {
         let now = self.last.map_or(0, |s| s.robot_time_ns);
         let _ = self.clock.set_idle(now);
         std::thread::sleep(Duration::from_micros(100));
@@ -269,7 +305,8 @@ impl LiveRun {
         self.poll()
     }
 
-    fn wait(
+    /// Ticks until `pred` accepts a state (`timeout` of wall time).
+    pub fn wait(
         &mut self,
         timeout: Duration,
         mut pred: impl FnMut(&RobotState) -> bool,
@@ -290,6 +327,34 @@ impl LiveRun {
             .send_copy(c)
             .map(|_| ())
             .map_err(|e| anyhow!("sending motion command {}: {e:?}", c.id))
+    }
+
+    /// Robot time (ns) the run's `t` counts from.
+    pub fn t0_ns(&self) -> u64 {
+        self.t0_ns
+    }
+
+    /// The iceoryx2 prefix of the run.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The iceoryx2 config of the run (its prefix).
+    pub fn ipc(&self) -> &iceoryx2::config::Config {
+        &self.ipc
+    }
+
+    /// The run's iceoryx2 node (for more ports on the same thread).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self._node
+    }
+
+    /// A JSON line robot-sim printed with `key` (e.g. `gripper_pty`).
+    pub fn sim_json(&mut self, key: &str, timeout: Duration) -> Result<serde_json::Value> {
+        self.sim
+            .as_mut()
+            .ok_or_else(|| anyhow!("robot-sim is not running"))?
+            .wait_json(key, timeout)
     }
 
     /// Stops the children.
@@ -454,7 +519,8 @@ impl Executor for LiveRun {
 }
 
 impl LiveRun {
-    fn t(&self, s: &RobotState) -> f64 {
+    /// Robot time of a state since the run started, s.
+    pub fn t(&self, s: &RobotState) -> f64 {
         s.robot_time_ns.saturating_sub(self.t0_ns) as f64 * 1e-9
     }
 }

@@ -147,18 +147,21 @@ impl SequenceGeometry {
     }
 
     /// Path length from a contact during which the fingers may still touch.
-    fn lift_off_m(&self) -> f64 {
+    /// Path length from a contact during which the fingers may still touch.
+    pub fn lift_off_m(&self) -> f64 {
         self.guarded_clearance_m + self.overtravel_m + 0.01
     }
 
-    fn wp(&self, pose: Isometry3<f64>) -> Waypoint {
+    /// A blended waypoint.
+    pub fn wp(&self, pose: Isometry3<f64>) -> Waypoint {
         Waypoint {
             pose,
             blend_m: self.blend_m,
         }
     }
 
-    fn sharp(&self, pose: Isometry3<f64>) -> Waypoint {
+    /// A waypoint the path stops at.
+    pub fn sharp(&self, pose: Isometry3<f64>) -> Waypoint {
         Waypoint { pose, blend_m: 0.0 }
     }
 
@@ -251,14 +254,18 @@ impl SequenceGeometry {
         }
     }
 
-    fn above(p: &Isometry3<f64>, dz: f64) -> Isometry3<f64> {
+    /// `p` raised by `dz`.
+    pub fn above(p: &Isometry3<f64>, dz: f64) -> Isometry3<f64> {
         Isometry3::from_parts(
             Translation3::from(p.translation.vector + Vector3::z() * dz),
             p.rotation,
         )
     }
 
-    fn guarded_approach(
+    /// A move through `wps`, then fast to `guarded_clearance_m` above `obstacle_top_z` over
+    /// `target`, then guarded down to `overtravel_m` below `contact_z` (the expected contact).
+    #[allow(clippy::too_many_arguments)]
+    pub fn guarded_approach(
         &self,
         name: &str,
         from_labels: Vec<String>,

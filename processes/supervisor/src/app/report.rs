@@ -1,0 +1,358 @@
+//! The run report of `supervisor run`: per object what was planned and what happened,
+//! the state machine's phases on the robot-time axis, and pictures (run timeline, tray layout,
+//! TCP speed).
+
+use anyhow::{Context, Result};
+use rt_config::Config;
+use serde::Serialize;
+use shared_types::grasp::{GraspCandidate, GraspResponse};
+use shared_types::place::PlaceResponse;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use super::ledger::LedgerEntry;
+use crate::motion::bench::Sample;
+
+/// One phase of the state machine.
+#[derive(Debug, Clone, Serialize)]
+pub struct Phase {
+    /// What the supervisor did.
+    pub name: String,
+    /// The object it concerned (index into `objects`).
+    pub object: Option<usize>,
+    /// Robot time, s.
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Wall time the phase took (planning happens while robot time is frozen), ms.
+    pub wall_ms: f64,
+    /// Whether it completed.
+    pub ok: bool,
+}
+
+/// One pick attempt.
+#[derive(Debug, Clone, Serialize)]
+pub struct ObjectRow {
+    pub index: usize,
+    /// The planned grasp (table frame).
+    pub grasp_x_m: f64,
+    pub grasp_y_m: f64,
+    pub grasp_yaw_rad: f64,
+    pub opening_m: f64,
+    /// Which of the plan's candidates the arm could reach (0 = the planner's choice).
+    pub candidate_rank: usize,
+    /// The planner's height estimate (0 = unknown).
+    pub height_est_m: f64,
+    pub max_mass_kg: f64,
+    pub planning_ms: f64,
+    /// Objects the planner saw in the frame.
+    pub objects_seen: u32,
+    /// The slot (tray frame, minimum corner and size).
+    pub slot_m: [f64; 4],
+    pub rotated: bool,
+    /// Jaw opening when they closed on the object (0 if they did not).
+    pub grip_width_m: f64,
+    /// "placed", or why not.
+    pub outcome: String,
+    /// The ledger entry of a placed object.
+    pub ledger_id: Option<u64>,
+    /// Handed to the person.
+    pub handed_over: bool,
+}
+
+impl ObjectRow {
+    /// The row of an attempt from its plans.
+    pub fn from_plans(
+        index: usize,
+        g: &GraspResponse,
+        c: &GraspCandidate,
+        rank: usize,
+        p: &PlaceResponse,
+        height_est: f64,
+    ) -> Self {
+        ObjectRow {
+            index,
+            grasp_x_m: c.x_m,
+            grasp_y_m: c.y_m,
+            grasp_yaw_rad: c.yaw_rad,
+            opening_m: c.opening_m,
+            candidate_rank: rank,
+            height_est_m: height_est,
+            max_mass_kg: g.max_mass_kg,
+            planning_ms: g.total_ms,
+            objects_seen: g.n_objects,
+            slot_m: [p.x_m, p.y_m, p.w_m, p.h_m],
+            rotated: p.rotated != 0,
+            grip_width_m: 0.0,
+            outcome: "started".into(),
+            ledger_id: None,
+            handed_over: false,
+        }
+    }
+}
+
+/// The report.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    pub scenario: String,
+    pub method: String,
+    /// Robot time of the whole run (reference run to the last move), s.
+    pub total_robot_s: f64,
+    /// Robot time the arm moved, s.
+    pub motion_robot_s: f64,
+    /// Wall time of the run (processes started to report), s.
+    pub wall_s: f64,
+    pub attempts: usize,
+    pub placed: usize,
+    pub handed_over: usize,
+    /// Objects still on the tray at the end (per the ledger).
+    pub left_on_tray: usize,
+    pub servo_rejections: u64,
+    pub speed_overrides: u64,
+    /// Why picking stopped.
+    pub stop_reason: String,
+    pub objects: Vec<ObjectRow>,
+    pub phases: Vec<Phase>,
+}
+
+impl RunReport {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        scenario: &Path,
+        method: &str,
+        objects: Vec<ObjectRow>,
+        phases: Vec<Phase>,
+        total_robot_s: f64,
+        wall_s: f64,
+        servo_rejections: u64,
+        speed_overrides: u64,
+        left_on_tray: usize,
+        stop_reason: String,
+    ) -> Self {
+        let motion_robot_s = phases
+            .iter()
+            .filter(|p| is_motion(&p.name))
+            .map(|p| p.end_s - p.start_s)
+            .sum();
+        RunReport {
+            scenario: scenario.display().to_string(),
+            method: method.to_string(),
+            total_robot_s,
+            motion_robot_s,
+            wall_s,
+            attempts: objects.len(),
+            placed: objects.iter().filter(|o| o.ledger_id.is_some()).count(),
+            handed_over: objects.iter().filter(|o| o.handed_over).count(),
+            left_on_tray,
+            servo_rejections,
+            speed_overrides,
+            stop_reason,
+            objects,
+            phases,
+        }
+    }
+
+    /// Writes report.json, report.md, timeline.svg, tray.svg and tcp_speed.svg.
+    pub fn write(
+        &self,
+        out: &Path,
+        samples: &[Sample],
+        cfg: &Config,
+        placed: &[LedgerEntry],
+    ) -> Result<()> {
+        std::fs::write(out.join("report.json"), serde_json::to_string_pretty(self)?)
+            .context("writing report.json")?;
+        std::fs::write(out.join("report.md"), self.markdown()).context("writing report.md")?;
+        plotkit::save(out.join("timeline.svg"), &self.timeline_svg())?;
+        plotkit::save(out.join("tray.svg"), &tray_svg(cfg, placed))?;
+        let step = (samples.len() / 4000).max(1);
+        let speed =
+            plotkit::LinePlot::new("TCP speed over the run", "robot time [s]", "speed [m/s]")
+                .series(plotkit::Series::new(
+                    "TCP speed",
+                    samples
+                        .iter()
+                        .step_by(step)
+                        .map(|s| (s.t_s, s.tcp_speed_mps))
+                        .collect(),
+                ))
+                .hline(cfg.limits.tcp_speed_max_mps, "limit");
+        plotkit::save(out.join("tcp_speed.svg"), &speed.to_svg())?;
+        Ok(())
+    }
+
+    fn markdown(&self) -> String {
+        let mut s = String::new();
+        let _ = writeln!(s, "# tidyarm run: pick, place, unpack\n");
+        let _ = writeln!(
+            s,
+            "Scenario `{}`, grasp method `{}`; robot-sim (lockstep clock) through fri-servo, camera-grabber, planner serve, PG70 on the simulator's PTY.\n",
+            self.scenario, self.method
+        );
+        let _ = writeln!(
+            s,
+            "**{} of {} attempts placed, {} handed over**, {} left on the tray. Robot time {:.2} s ({:.2} s of arm motion); wall time {:.1} s. Servo rejections {}, speed-override cycles {}. Picking stopped: {}.\n",
+            self.placed,
+            self.attempts,
+            self.handed_over,
+            self.left_on_tray,
+            self.total_robot_s,
+            self.motion_robot_s,
+            self.wall_s,
+            self.servo_rejections,
+            self.speed_overrides,
+            self.stop_reason
+        );
+        let _ = writeln!(
+            s,
+            "| # | grasp (table) x, y [m] | yaw [rad] | opening [mm] | height est. [mm] | planning [ms] | slot on tray x, y, w, h [mm] | gripped [mm] | outcome | handed over |"
+        );
+        let _ = writeln!(s, "|---:|---|---:|---:|---:|---:|---|---:|---|---|");
+        for o in &self.objects {
+            let _ = writeln!(
+                s,
+                "| {} | {:.3}, {:.3} | {:.2} | {:.1} | {:.1} | {:.1} | {:.0}, {:.0}, {:.0}, {:.0}{} | {:.1} | {} | {} |",
+                o.index + 1,
+                o.grasp_x_m,
+                o.grasp_y_m,
+                o.grasp_yaw_rad,
+                o.opening_m * 1e3,
+                o.height_est_m * 1e3,
+                o.planning_ms,
+                o.slot_m[0] * 1e3,
+                o.slot_m[1] * 1e3,
+                o.slot_m[2] * 1e3,
+                o.slot_m[3] * 1e3,
+                if o.rotated { " (turned)" } else { "" },
+                o.grip_width_m * 1e3,
+                o.outcome,
+                if o.handed_over { "yes" } else { "no" }
+            );
+        }
+        let _ = writeln!(s, "\n## Phases (robot time)\n");
+        let _ = writeln!(
+            s,
+            "| phase | object | start [s] | duration [s] | wall [ms] |"
+        );
+        let _ = writeln!(s, "|---|---:|---:|---:|---:|");
+        for p in &self.phases {
+            let _ = writeln!(
+                s,
+                "| {}{} | {} | {:.3} | {:.3} | {:.1} |",
+                p.name,
+                if p.ok { "" } else { " (failed)" },
+                p.object.map_or("–".to_string(), |i| (i + 1).to_string()),
+                p.start_s,
+                p.end_s - p.start_s,
+                p.wall_ms
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nPictures: `timeline.svg` (phases over robot time), `tray.svg` (the tray as packed), `tcp_speed.svg`."
+        );
+        s
+    }
+
+    fn timeline_svg(&self) -> String {
+        let end = self.phases.iter().map(|p| p.end_s).fold(1.0, f64::max);
+        let scale = (1200.0 / end).min(200.0);
+        let lanes = ["look/plan", "gripper", "motion", "handover"];
+        let lane_of = |p: &Phase| {
+            if p.name.starts_with("look") || p.name.starts_with("plan") {
+                0
+            } else if is_motion(&p.name) {
+                2
+            } else if p.name.starts_with("wait") {
+                3
+            } else {
+                1
+            }
+        };
+        let lane_h = 0.12;
+        let mut d = plotkit::Drawing::new(
+            "Run timeline (robot time, s): one row per kind of phase, numbers are objects",
+            -12.0 / scale * 8.0,
+            0.0,
+            end,
+            lane_h * lanes.len() as f64 + 0.05,
+            scale,
+        );
+        let colors = ["#8fb8de", "#f2c14e", "#7bc47f", "#e07a5f"];
+        for (k, name) in lanes.iter().enumerate() {
+            let y = lane_h * (lanes.len() - 1 - k) as f64;
+            d.text(-12.0 / scale * 8.0, y + 0.04, name);
+        }
+        for p in &self.phases {
+            let k = lane_of(p);
+            let y = lane_h * (lanes.len() - 1 - k) as f64;
+            let w = (p.end_s - p.start_s).max(0.5 / scale);
+            let label = p.object.map(|i| (i + 1).to_string());
+            d.rect(
+                (p.start_s, y + 0.01),
+                (w, lane_h - 0.02),
+                if p.ok { colors[k] } else { "#d62828" },
+                "#333",
+                label.as_deref().filter(|_| w * scale > 12.0),
+            );
+        }
+        let mut t = 0.0;
+        let step = if end > 200.0 {
+            50.0
+        } else if end > 60.0 {
+            10.0
+        } else {
+            5.0
+        };
+        while t <= end {
+            d.text(t, lane_h * lanes.len() as f64 + 0.02, &format!("{t:.0}"));
+            t += step;
+        }
+        d.to_svg()
+    }
+}
+
+fn is_motion(name: &str) -> bool {
+    [
+        "grasp:",
+        "place:",
+        "unpack:",
+        "lift",
+        "back to start",
+        "retreat",
+    ]
+    .iter()
+    .any(|k| name.starts_with(k))
+}
+
+/// The tray as packed: every box the ledger placed, numbered in placement order.
+fn tray_svg(cfg: &Config, placed: &[LedgerEntry]) -> String {
+    let [w, h] = cfg.cell.tray.size_m;
+    let mut d = plotkit::Drawing::new(
+        "Tray as packed (tray frame, numbers = placement order)",
+        -0.01,
+        -0.01,
+        w + 0.01,
+        h + 0.01,
+        2500.0,
+    );
+    d.rect((0.0, 0.0), (w, h), "#f4f1ea", "#555", None);
+    for (k, e) in placed.iter().enumerate() {
+        d.rect(
+            (e.x_m, e.y_m),
+            (e.w_m, e.h_m),
+            "#9ecae1",
+            "#08519c",
+            Some(&format!("{}", k + 1)),
+        );
+        // The jaws' closing direction.
+        let (cx, cy) = (e.x_m + 0.5 * e.w_m, e.y_m + 0.5 * e.h_m);
+        let half = 0.5 * e.grip_width_m + 0.005;
+        let pts = if e.grip_axis == 0 {
+            [(cx - half, cy), (cx + half, cy)]
+        } else {
+            [(cx, cy - half), (cx, cy + half)]
+        };
+        d.polyline(&pts, "#d62828", false);
+    }
+    d.to_svg()
+}
