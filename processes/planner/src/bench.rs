@@ -538,6 +538,34 @@ fn serve_round_trips(
             .create()
             .map_err(|e| anyhow::anyhow!("client: {e:?}"))?;
         let t_base_camera = CameraJson::matrix_of(&cam.t_base_camera);
+        // frames published before the server's subscriber exists are lost: wait until it answers
+        // (it creates its subscriber before its request port)
+        let up_deadline = Instant::now() + Duration::from_secs(10);
+        'up: loop {
+            let pending = client
+                .send_copy(GraspRequest {
+                    request_id: 1,
+                    frame_seq: u64::MAX,
+                    method: GRASP_METHOD_THESIS,
+                    ..Default::default()
+                })
+                .map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_millis(50) {
+                if pending
+                    .receive()
+                    .map_err(|e| anyhow::anyhow!("receive: {e:?}"))?
+                    .is_some()
+                {
+                    break 'up;
+                }
+                std::thread::sleep(Duration::from_micros(200));
+            }
+            anyhow::ensure!(
+                Instant::now() < up_deadline,
+                "the planner/grasp server did not answer within 10 s"
+            );
+        }
         let mut out = Vec::new();
         let mut seq = 0u64;
         for sc in scenes {
