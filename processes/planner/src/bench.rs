@@ -619,7 +619,8 @@ fn serve_round_trips(
                                 if t0.elapsed() > Duration::from_millis(500) {
                                     break None;
                                 }
-                                std::hint::spin_loop();
+                                // yield, not spin: on 2 shared cores a spinning client starves the server
+                                std::thread::yield_now();
                             };
                             let Some(resp) = resp else { continue };
                             if resp.status() == Some(GraspStatus::FrameGone) {
