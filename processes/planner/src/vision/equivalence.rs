@@ -144,6 +144,18 @@ fn synthetic_scenes_model_and_plan_identically() {
                 camera: &cam,
             };
             check_plans(&params, f, None, &what);
+            // a smaller frame in between: the reused buffers follow the size
+            let mut small = Mat::default();
+            opencv::imgproc::resize(
+                &img,
+                &mut small,
+                core::Size::new(320, 240),
+                0.0,
+                0.0,
+                opencv::imgproc::INTER_AREA,
+            )
+            .unwrap();
+            check_frame(&small, &cfg, &format!("{what} at 320×240"));
             assert!(n >= sc.len().min(1), "scene {k}: {n} objects");
         }
     }
