@@ -78,6 +78,10 @@ enum Cmd {
         /// Tray ledger journal (default: OUT/ledger.jsonl, started empty like the simulated tray).
         #[arg(long)]
         ledger: Option<PathBuf>,
+        /// Plan from the start frame only (no second frame a stereo baseline away, so no
+        /// object heights: the guarded descents start higher).
+        #[arg(long)]
+        single_frame: bool,
     },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
@@ -137,6 +141,7 @@ fn main() -> Result<()> {
             method,
             max_objects,
             ledger,
+            single_frame,
         } => {
             let report = supervisor::app::run(&supervisor::app::RunOptions {
                 config,
@@ -146,6 +151,7 @@ fn main() -> Result<()> {
                 method,
                 max_objects,
                 ledger,
+                stereo: !single_frame,
             })?;
             println!("{}", serde_json::to_string(&report)?);
         }

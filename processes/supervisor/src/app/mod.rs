@@ -15,8 +15,8 @@ use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rt_config::Config;
 use shared_types::grasp::{
-    GRASP_FLAG_LATEST, GRASP_METHOD_IMPROVED, GRASP_METHOD_THESIS, GraspCandidate, GraspRequest,
-    GraspResponse, GraspStatus, open_planner_grasp,
+    GRASP_FLAG_LATEST, GRASP_FLAG_TWO_FRAMES, GRASP_METHOD_IMPROVED, GRASP_METHOD_THESIS,
+    GraspCandidate, GraspRequest, GraspResponse, GraspStatus, open_planner_grasp,
 };
 use shared_types::kinematics::JointVector;
 use shared_types::pg70::Reply;
@@ -54,6 +54,8 @@ pub struct RunOptions {
     pub max_objects: usize,
     /// Tray ledger (default: `ledger.jsonl` in `out`, started empty like the simulated tray).
     pub ledger: Option<PathBuf>,
+    /// Take a second frame a stereo baseline away for the objects' heights.
+    pub stereo: bool,
 }
 
 /// Jaw gap on each side of the object while approaching it on the table, m.
@@ -205,7 +207,9 @@ impl Cell<'_> {
     }
 
     /// A grasp plan of a frame taken at rest at or after `after_s` (robot time).
-    fn plan_grasp(&mut self, after_s: f64) -> Result<GraspResponse> {
+    /// A grasp plan of the latest frame, taken at rest at or after `after_s` (robot time), with
+    /// `earlier` (a frame from a pose a baseline away) as the second frame for the heights.
+    fn plan_grasp(&mut self, after_s: f64, earlier: Option<u64>) -> Result<GraspResponse> {
         let deadline = Instant::now() + Duration::from_secs(120);
         loop {
             let s = self.live.poll().ok_or_else(|| anyhow!("no robot state"))?;
@@ -213,7 +217,8 @@ impl Cell<'_> {
                 request_id: self.request_id(),
                 robot_time_ns: s.robot_time_ns,
                 wall_time_ns: shared_types::clock::monotonic_ns(),
-                flags: GRASP_FLAG_LATEST,
+                flags: GRASP_FLAG_LATEST | earlier.map_or(0, |_| GRASP_FLAG_TWO_FRAMES),
+                frame2_seq: earlier.unwrap_or(0),
                 method: self.method,
                 ..GraspRequest::default()
             };
@@ -654,9 +659,54 @@ fn run_cell(
             break;
         }
         let index = rows.len();
-        let plan = cell.phase("look and plan a grasp", Some(index), |c| {
-            c.plan_grasp(at_rest_s + 0.05)
+        let first = cell.phase("look and plan a grasp", Some(index), |c| {
+            c.plan_grasp(at_rest_s + 0.05, None)
         })?;
+        let plan = if opts.stereo && first.status() == Some(GraspStatus::Planned) {
+            // Heights from parallax: a second frame from the start pose shifted by the
+            // stereo baseline along the camera's x axis (as eval-grasp renders it).
+            let cam_x = (cell.planner.ik.arm().fk_flange(&cell.cfg.cell.start_q_rad)
+                * cell.cfg.camera.t_flange_camera.isometry())
+            .rotation
+                * Vector3::x();
+            let mut shifted = cell.geo.start;
+            shifted.translation.vector += cam_x * cell.cfg.grasp.stereo_baseline_m;
+            let m = SequenceMove {
+                request: MoveRequest {
+                    name: "stereo shift".into(),
+                    waypoints: vec![cell.geo.sharp(shifted)],
+                    labels: vec!["camera baseline".into()],
+                    guarded_from: None,
+                    slow_speed_mps: cell.geo.guarded_speed_mps,
+                    guard: None,
+                    held: None,
+                    end_psi: None,
+                    lift_off_m: 0.0,
+                    finger_half_span_m: None,
+                },
+                contact: None,
+                ends_at_start: false,
+                thesis_moves: vec![],
+            };
+            cell.phase("stereo shift of the camera", Some(index), |c| {
+                c.execute(m).map(|_| ())
+            })?;
+            let rest = cell.now_s();
+            let two = cell.phase("look again, plan with two frames", Some(index), |c| {
+                c.plan_grasp(rest + 0.05, Some(first.frame_seq))
+            })?;
+            if two.status() == Some(GraspStatus::Planned) {
+                two
+            } else {
+                eprintln!(
+                    "supervisor: the two-frame plan failed ({}); using the first frame's",
+                    two.reason_text()
+                );
+                first
+            }
+        } else {
+            first
+        };
         match plan.status() {
             Some(GraspStatus::Planned) => {}
             _ => {

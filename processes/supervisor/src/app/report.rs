@@ -255,8 +255,7 @@ impl RunReport {
 
     fn timeline_svg(&self) -> String {
         let end = self.phases.iter().map(|p| p.end_s).fold(1.0, f64::max);
-        let scale = (1200.0 / end).min(200.0);
-        let lanes = ["look/plan", "gripper", "motion", "handover"];
+        let lanes = ["look, plan", "gripper", "arm motion", "handover wait"];
         let lane_of = |p: &Phase| {
             if p.name.starts_with("look") || p.name.starts_with("plan") {
                 0
@@ -268,46 +267,68 @@ impl RunReport {
                 1
             }
         };
-        let lane_h = 0.12;
-        let mut d = plotkit::Drawing::new(
-            "Run timeline (robot time, s): one row per kind of phase, numbers are objects",
-            -12.0 / scale * 8.0,
-            0.0,
-            end,
-            lane_h * lanes.len() as f64 + 0.05,
-            scale,
+        let colors = ["#8fb8de", "#f2c14e", "#7bc47f", "#b39ddb"];
+        let (left, width, lane_h, top) = (110.0, 1100.0, 34.0, 40.0);
+        let x = |t: f64| left + width * t / end;
+        let height = top + lane_h * lanes.len() as f64 + 40.0;
+        let mut svg = format!(
+            "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w:.0}\" height=\"{height:.0}\" font-family=\"sans-serif\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{c:.0}\" y=\"22\" font-size=\"14\" text-anchor=\"middle\">{}</text>\n",
+            plotkit::escape(&format!(
+                "Run timeline: {} placed, {} handed over, {:.1} s robot time (numbers = objects, red = failed)",
+                self.placed, self.handed_over, self.total_robot_s
+            )),
+            w = left + width + 20.0,
+            c = (left + width) / 2.0,
         );
-        let colors = ["#8fb8de", "#f2c14e", "#7bc47f", "#e07a5f"];
         for (k, name) in lanes.iter().enumerate() {
-            let y = lane_h * (lanes.len() - 1 - k) as f64;
-            d.text(-12.0 / scale * 8.0, y + 0.04, name);
+            let y = top + lane_h * k as f64;
+            let _ = writeln!(
+                svg,
+                "<text x=\"{:.0}\" y=\"{:.1}\" font-size=\"12\" text-anchor=\"end\">{name}</text>",
+                left - 8.0,
+                y + lane_h / 2.0 + 4.0
+            );
         }
         for p in &self.phases {
             let k = lane_of(p);
-            let y = lane_h * (lanes.len() - 1 - k) as f64;
-            let w = (p.end_s - p.start_s).max(0.5 / scale);
-            let label = p.object.map(|i| (i + 1).to_string());
-            d.rect(
-                (p.start_s, y + 0.01),
-                (w, lane_h - 0.02),
-                if p.ok { colors[k] } else { "#d62828" },
-                "#333",
-                label.as_deref().filter(|_| w * scale > 12.0),
+            let y = top + lane_h * k as f64 + 3.0;
+            let (x0, x1) = (x(p.start_s), x(p.end_s).max(x(p.start_s) + 1.0));
+            let fill = if p.ok { colors[k] } else { "#d62828" };
+            let _ = writeln!(
+                svg,
+                "<rect x=\"{x0:.2}\" y=\"{y:.1}\" width=\"{:.2}\" height=\"{:.1}\" fill=\"{fill}\" stroke=\"#333\" stroke-width=\"0.4\"><title>{}</title></rect>",
+                x1 - x0,
+                lane_h - 6.0,
+                plotkit::escape(&format!("{} ({:.2} s)", p.name, p.end_s - p.start_s))
+            );
+            if let Some(i) = p.object
+                && x1 - x0 > 14.0
+            {
+                let _ = writeln!(
+                    svg,
+                    "<text x=\"{:.1}\" y=\"{:.1}\" font-size=\"10\" text-anchor=\"middle\">{}</text>",
+                    0.5 * (x0 + x1),
+                    y + lane_h / 2.0,
+                    i + 1
+                );
+            }
+        }
+        let axis_y = top + lane_h * lanes.len() as f64 + 4.0;
+        for t in plotkit::ticks(0.0, end, 10) {
+            let _ = writeln!(
+                svg,
+                "<line x1=\"{0:.1}\" y1=\"{top:.0}\" x2=\"{0:.1}\" y2=\"{axis_y:.0}\" stroke=\"#ccc\" stroke-width=\"0.5\"/><text x=\"{0:.1}\" y=\"{1:.0}\" font-size=\"11\" text-anchor=\"middle\">{t:.0}</text>",
+                x(t),
+                axis_y + 14.0
             );
         }
-        let mut t = 0.0;
-        let step = if end > 200.0 {
-            50.0
-        } else if end > 60.0 {
-            10.0
-        } else {
-            5.0
-        };
-        while t <= end {
-            d.text(t, lane_h * lanes.len() as f64 + 0.02, &format!("{t:.0}"));
-            t += step;
-        }
-        d.to_svg()
+        let _ = writeln!(
+            svg,
+            "<text x=\"{:.0}\" y=\"{:.0}\" font-size=\"11\" text-anchor=\"middle\">robot time [s]</text>\n</svg>",
+            left + width / 2.0,
+            axis_y + 30.0
+        );
+        svg
     }
 }
 
@@ -328,7 +349,7 @@ fn is_motion(name: &str) -> bool {
 fn tray_svg(cfg: &Config, placed: &[LedgerEntry]) -> String {
     let [w, h] = cfg.cell.tray.size_m;
     let mut d = plotkit::Drawing::new(
-        "Tray as packed (tray frame, numbers = placement order)",
+        "Tray as packed: boxes in placement order, red = the jaws at the placement",
         -0.01,
         -0.01,
         w + 0.01,
@@ -344,8 +365,10 @@ fn tray_svg(cfg: &Config, placed: &[LedgerEntry]) -> String {
             "#08519c",
             Some(&format!("{}", k + 1)),
         );
-        // The jaws' closing direction.
-        let (cx, cy) = (e.x_m + 0.5 * e.w_m, e.y_m + 0.5 * e.h_m);
+        // The jaws at the placement (TCP in the tray frame), along their closing direction.
+        let tcp = cfg.cell.tray.t_base_tray.isometry().inverse()
+            * nalgebra::Point3::new(e.place_pose[0], e.place_pose[1], e.place_pose[2]);
+        let (cx, cy) = (tcp.x, tcp.y);
         let half = 0.5 * e.grip_width_m + 0.005;
         let pts = if e.grip_axis == 0 {
             [(cx - half, cy), (cx + half, cy)]
