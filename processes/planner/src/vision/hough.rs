@@ -64,6 +64,7 @@ pub struct HoughP {
     mask: Vec<u8>,
     nz: Vec<(i32, i32)>,
     accum: Vec<i32>,
+    accum16: Vec<i16>,
     cos: Vec<f32>,
     sin: Vec<f32>,
     base: Vec<i32>,
@@ -135,12 +136,14 @@ impl HoughP {
         let line_gap = round_f64(p.max_line_gap);
         let irho = 1.0f32 / rho;
         let na = numangle(f64::from(theta)).expect("checked by supports");
-        let numrho = round_f32(((w + h) * 2 + 1) as f32 / rho) as usize;
+        // OpenCV allocates round((2(w + h) + 1) / rho) rho bins centred on 0; every vote lies
+        // within ±hypot(w, h)/rho, so a narrower row with the same centre holds the same counts
+        // (smaller accumulator to clear and to scatter into)
+        let reach = ((w as f64).hypot(h as f64) / f64::from(rho)).ceil() as usize + 2;
+        let numrho = (2 * reach + 1).min(round_f32(((w + h) * 2 + 1) as f32 / rho) as usize);
         let half = ((numrho as i32) - 1) / 2;
         let (wi, hi) = (w as i32, h as i32);
 
-        self.accum.clear();
-        self.accum.resize(na * numrho, 0);
         self.cos.clear();
         self.sin.clear();
         for n in 0..na {
@@ -176,23 +179,104 @@ impl HoughP {
             }
         }
 
-        // stage 2: all points in random order
-        let mut rng = CvRng(u64::MAX);
-        let mut count = self.nz.len();
+        // stage 2: all points in random order; counts stay within ±(number of points), so a
+        // 16-bit accumulator (half the memory to clear and scatter into) holds them when there
+        // are fewer than 32768 points
+        let (na_, numrho_) = (na, numrho);
         let HoughP {
             mask,
             nz,
             accum,
+            accum16,
             cos,
             sin,
             base,
             r: rbuf,
             vals,
         } = self;
-        let (cos, sin, base) = (&cos[..na], &sin[..na], &base[..na]);
-        let rbuf = &mut rbuf[..na];
-        let vals = &mut vals[..na];
-        let accum = &mut accum[..na * numrho];
+        let st = Stage2 {
+            w,
+            h,
+            threshold,
+            line_length,
+            line_gap,
+            cos: &cos[..na_],
+            sin: &sin[..na_],
+            base: &base[..na_],
+        };
+        let (rbuf, vals) = (&mut rbuf[..na_], &mut vals[..na_]);
+        if nz.len() < i16::MAX as usize {
+            accum16.clear();
+            accum16.resize(na_ * numrho_, 0);
+            st.run(mask, nz, accum16, rbuf, vals, out);
+        } else {
+            accum.clear();
+            accum.resize(na_ * numrho_, 0);
+            st.run(mask, nz, accum, rbuf, vals, out);
+        }
+    }
+}
+
+/// A cell of the accumulator.
+trait Cell: Copy {
+    /// Adds a vote; returns the new count.
+    fn vote(&mut self) -> i32;
+    fn unvote(&mut self);
+}
+
+impl Cell for i16 {
+    #[inline(always)]
+    fn vote(&mut self) -> i32 {
+        *self += 1;
+        i32::from(*self)
+    }
+    #[inline(always)]
+    fn unvote(&mut self) {
+        *self -= 1;
+    }
+}
+
+impl Cell for i32 {
+    #[inline(always)]
+    fn vote(&mut self) -> i32 {
+        *self += 1;
+        *self
+    }
+    #[inline(always)]
+    fn unvote(&mut self) {
+        *self -= 1;
+    }
+}
+
+/// What stage 2 (voting, walking, un-voting) reads.
+struct Stage2<'a> {
+    w: usize,
+    h: usize,
+    threshold: i32,
+    line_length: i32,
+    line_gap: i32,
+    cos: &'a [f32],
+    sin: &'a [f32],
+    base: &'a [i32],
+}
+
+impl Stage2<'_> {
+    #[inline(always)]
+    fn run<C: Cell>(
+        &self,
+        mask: &mut [u8],
+        nz: &mut [(i32, i32)],
+        accum: &mut [C],
+        rbuf: &mut [i32],
+        vals: &mut [i32],
+        out: &mut Vec<[i32; 4]>,
+    ) {
+        let (w, threshold, line_length, line_gap) =
+            (self.w, self.threshold, self.line_length, self.line_gap);
+        let (wi, hi) = (self.w as i32, self.h as i32);
+        let (cos, sin, base) = (self.cos, self.sin, self.base);
+        let mut rng = CvRng(u64::MAX);
+        let mut count = nz.len();
         while count > 0 {
             let idx = rng.below(count as u32) as usize;
             let (j, i) = nz[idx];
@@ -205,8 +289,7 @@ impl HoughP {
             votes(j, i, cos, sin, base, rbuf);
             for (&r, v) in rbuf.iter().zip(vals.iter_mut()) {
                 let cell = &mut accum[r as usize];
-                *cell += 1;
-                *v = *cell;
+                *v = cell.vote();
             }
             // OpenCV keeps the first angle with the strictly largest count above threshold − 1
             let max_val = vals.iter().copied().max().unwrap_or(i32::MIN);
@@ -274,7 +357,7 @@ impl HoughP {
                         if good_line {
                             votes(j1, i1, cos, sin, base, rbuf);
                             for &r in rbuf.iter() {
-                                accum[r as usize] -= 1;
+                                accum[r as usize].unvote();
                             }
                         }
                         mask[m] = 0;
@@ -294,7 +377,8 @@ impl HoughP {
 }
 
 /// The accumulator cell of the point for every angle n: `base[n] + cvRound(j·cos[n] +
-/// i·sin[n])` in single precision as OpenCV computes it (`base[n] = n·numrho + (numrho − 1)/2`).
+/// i·sin[n])` in single precision as OpenCV computes it (`base[n] = n·numrho + (numrho − 1)/2`,
+/// numrho the row length).
 #[inline(always)]
 fn votes(j: i32, i: i32, cos: &[f32], sin: &[f32], base: &[i32], r: &mut [i32]) {
     let (jf, if_) = (j as f32, i as f32);
