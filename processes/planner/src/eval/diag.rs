@@ -152,4 +152,15 @@ mod tests {
         assert!((v - 1.0 / 3.0).abs() < 0.02, "{v}");
         assert!((iou(&a, &a, 0.0005) - 1.0).abs() < 1e-9);
     }
+
+    #[test]
+    fn overlap_of_shifted_squares() {
+        let a = geom::rect([0.0, 0.0], [1.0, 0.0], 0.01, 0.01); // 20 × 20 mm
+        let b = geom::rect([0.01, 0.0], [1.0, 0.0], 0.01, 0.01); // shifted by half
+        let (area, inter) = overlap(&a, &b, 0.0005);
+        assert!((area - 4e-4).abs() < 2e-5, "{area}");
+        assert!((inter - 2e-4).abs() < 2e-5, "{inter}");
+        let far = geom::rect([0.1, 0.0], [1.0, 0.0], 0.01, 0.01);
+        assert_eq!(overlap(&a, &far, 0.0005).1, 0.0);
+    }
 }
