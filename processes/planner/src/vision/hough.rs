@@ -539,4 +539,18 @@ mod tests {
             "only {lines} lines: the comparison saw too little"
         );
     }
+
+    #[test]
+    fn matches_opencv_with_many_points() {
+        // more than 32767 points: the 32-bit accumulator
+        let (w, h) = (200usize, 190usize);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let pts: Vec<(i32, i32)> = (0..h as i32)
+            .flat_map(|y| (0..w as i32).map(move |x| (x, y)))
+            .filter(|_| rng.random_bool(0.95))
+            .collect();
+        assert!(pts.len() > 33_000);
+        let p = thesis_sets()[0];
+        assert!(check(&pts, w, h, &p, "dense") > 10);
+    }
 }
