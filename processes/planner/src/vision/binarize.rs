@@ -128,10 +128,26 @@ impl Binarizer {
             self.padded[..r].fill(first);
             self.padded[r..r + w].copy_from_slice(&self.colsum);
             self.padded[r + w..].fill(last);
-            self.sum.copy_from_slice(&self.padded[..w]);
-            for k in 1..b {
-                for (s, &p) in self.sum.iter_mut().zip(&self.padded[k..k + w]) {
-                    *s += p;
+            if b == 5 {
+                // the thesis's block: one pass, five inputs in registers
+                let p = &self.padded;
+                let (p0, p1, p2, p3, p4) = (
+                    &p[..w],
+                    &p[1..w + 1],
+                    &p[2..w + 2],
+                    &p[3..w + 3],
+                    &p[4..w + 4],
+                );
+                let ins = p0.iter().zip(p1).zip(p2).zip(p3).zip(p4);
+                for (s, ((((&a, &b), &c), &d), &e)) in self.sum.iter_mut().zip(ins) {
+                    *s = a + b + c + d + e;
+                }
+            } else {
+                self.sum.copy_from_slice(&self.padded[..w]);
+                for k in 1..b {
+                    for (s, &p) in self.sum.iter_mut().zip(&self.padded[k..k + w]) {
+                        *s += p;
+                    }
                 }
             }
             let srow = &src[y * w..(y + 1) * w];
