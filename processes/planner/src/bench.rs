@@ -523,6 +523,7 @@ fn serve_round_trips(
                 ServeOptions {
                     keep,
                     default_method: Method::Thesis,
+                    overlay_dir: None,
                 },
                 &stop,
             )

@@ -38,13 +38,19 @@ pub struct ServeArgs {
     /// Do not start the placement server thread.
     #[arg(long)]
     pub no_place: bool,
+    /// Write an overlay PNG (thesis colours) of every planned request here, after answering:
+    /// `grasp-<request id>.png`.
+    #[arg(long)]
+    pub overlay_dir: Option<PathBuf>,
 }
 
 /// Server settings.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct ServeOptions {
     pub keep: usize,
     pub default_method: Method,
+    /// See [`ServeArgs::overlay_dir`].
+    pub overlay_dir: Option<PathBuf>,
 }
 
 struct Held {
@@ -177,6 +183,18 @@ fn answer(
     frames: &VecDeque<Held>,
     params: &Params,
     opts: &ServeOptions,
+) -> (GraspResponse, Option<GraspPlan>) {
+    let mut plan = None;
+    let r = answer_into(req, frames, params, opts, &mut plan);
+    (r, plan)
+}
+
+fn answer_into(
+    req: &GraspRequest,
+    frames: &VecDeque<Held>,
+    params: &Params,
+    opts: &ServeOptions,
+    plan_out: &mut Option<GraspPlan>,
 ) -> GraspResponse {
     let mut r = GraspResponse {
         request_id: req.request_id,
@@ -241,7 +259,10 @@ fn answer(
         camera: &f.camera,
     });
     match plan::plan(params, method, f1, f2) {
-        Ok(p) => fill_response(&mut r, &p),
+        Ok(p) => {
+            fill_response(&mut r, &p);
+            *plan_out = Some(p);
+        }
         Err(e) => {
             r.status = GraspStatus::Error as u32;
             r.set_reason(&e.to_string());
@@ -331,7 +352,7 @@ pub fn run_grasp_server(
         {
             busy = true;
             let t0 = Instant::now();
-            let resp = answer(active.payload(), &frames, &params, &opts);
+            let (resp, plan) = answer(active.payload(), &frames, &params, &opts);
             tracing::debug!(
                 id = resp.request_id,
                 status = resp.status,
@@ -341,12 +362,35 @@ pub fn run_grasp_server(
             if let Err(e) = active.send_copy(resp) {
                 tracing::warn!("planner/grasp: unable to send the response since {e:?}");
             }
+            if let (Some(dir), Some(p)) = (&opts.overlay_dir, &plan)
+                && let Some(f) = frames.iter().find(|f| f.header.seq == resp.frame_seq)
+                && let Err(e) = write_overlay(dir, resp.request_id, &f.gray, p, &params)
+            {
+                tracing::warn!("planner/grasp: unable to write the overlay: {e:#}");
+            }
         }
         if !busy {
             std::thread::sleep(Duration::from_millis(1));
         }
     }
     Ok(())
+}
+
+/// The overlay PNG of an answered request (the contours are modelled again: cheap, and it keeps
+/// `GraspPlan` free of pixel lists).
+fn write_overlay(
+    dir: &std::path::Path,
+    request_id: u64,
+    gray: &Mat,
+    p: &GraspPlan,
+    params: &Params,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut mt = crate::vision::model::ModelTimings::default();
+    let models = crate::vision::model::model_objects(gray, &params.grasp, &mut mt)?;
+    let contours: Vec<_> = models.into_iter().map(|m| m.contour).collect();
+    let img = crate::vision::overlay::draw(gray, p, &contours)?;
+    crate::vision::overlay::write_png(&dir.join(format!("grasp-{request_id}.png")), &img)
 }
 
 /// Runs `planner serve` (grasp server here, placement server in a second thread) until SIGINT.
@@ -359,6 +403,7 @@ pub fn run(a: &ServeArgs) -> Result<()> {
     let opts = ServeOptions {
         keep: a.keep as usize,
         default_method: a.method,
+        overlay_dir: a.overlay_dir.clone(),
     };
     std::thread::scope(|s| -> Result<()> {
         let place = (!a.no_place).then(|| {

@@ -38,6 +38,7 @@ fn grasp_requests_by_sequence_latest_two_frames_and_frame_gone() {
                 ServeOptions {
                     keep: 4,
                     default_method: Method::Thesis,
+                    overlay_dir: None,
                 },
                 &stop,
             )
