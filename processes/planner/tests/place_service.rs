@@ -107,7 +107,7 @@ fn handler_fills_a_tray_until_full_and_layout_is_valid() {
     let spec = CheckSpec {
         tray_w: cfg.cell.tray.size_m[0],
         tray_h: cfg.cell.tray.size_m[1],
-        gap: cfg.gripper.finger_thickness_m,
+        gap: cfg.gripper.finger_thickness_m + cfg.place.regrasp_margin_m,
         clearance: Clearance::GripAxis,
         rim: cfg.cell.tray.rim,
         tol: 1e-9,
@@ -226,7 +226,7 @@ fn round_trip_over_iceoryx2() {
     let spec = CheckSpec {
         tray_w: 0.3,
         tray_h: 0.188,
-        gap: cfg.gripper.finger_thickness_m,
+        gap: cfg.gripper.finger_thickness_m + cfg.place.regrasp_margin_m,
         clearance: Clearance::GripAxis,
         rim: false,
         tol: 1e-9,

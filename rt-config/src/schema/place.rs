@@ -16,6 +16,10 @@ pub struct PlaceConfig {
     /// elsewhere and later objects are still tried) or `stop` (the tray is closed). `best`
     /// resolves to the method tuned for this mode.
     pub mode: String,
+    /// Room the cell keeps beside each box along its grip axis beyond one finger thickness,
+    /// so the open jaws can regrasp it (release slack, placement error, the judge's neighbour
+    /// clearance), m. The packing benchmark takes its gap from the command line instead.
+    pub regrasp_margin_m: f64,
 }
 
 impl Default for PlaceConfig {
@@ -24,12 +28,14 @@ impl Default for PlaceConfig {
             method: "best".into(),
             clearance: "grip-axis".into(),
             mode: "skip".into(),
+            regrasp_margin_m: 0.008,
         }
     }
 }
 
 impl PlaceConfig {
     pub(crate) fn validate(&self, c: &mut Checker<'_>) {
+        c.range("regrasp_margin_m", self.regrasp_margin_m, 0.0, 0.05);
         if !matches!(self.mode.as_str(), "skip" | "stop") {
             c.fail(
                 "mode",

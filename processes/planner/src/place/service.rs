@@ -79,7 +79,7 @@ fn handle_inner(req: &PlaceRequest, cfg: &rt_config::Config) -> anyhow::Result<P
     let pc = PackerConfig {
         tray_w: tray[0],
         tray_h: tray[1],
-        gap: cfg.gripper.finger_thickness_m,
+        gap: cfg.gripper.finger_thickness_m + cfg.place.regrasp_margin_m,
         clearance,
         rim: cfg.cell.tray.rim,
         method,
