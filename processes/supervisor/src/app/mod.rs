@@ -14,9 +14,10 @@ pub mod report;
 use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use rt_config::Config;
+use shared_types::frame::{FrameSubscriber, frame_subscriber, open_camera_frame};
 use shared_types::grasp::{
-    GRASP_FLAG_LATEST, GRASP_FLAG_TWO_FRAMES, GRASP_METHOD_IMPROVED, GRASP_METHOD_THESIS,
-    GraspCandidate, GraspRequest, GraspResponse, GraspStatus, open_planner_grasp,
+    GRASP_FLAG_TWO_FRAMES, GRASP_METHOD_IMPROVED, GRASP_METHOD_THESIS, GraspCandidate,
+    GraspRequest, GraspResponse, GraspStatus, open_planner_grasp,
 };
 use shared_types::kinematics::JointVector;
 use shared_types::pg70::Reply;
@@ -60,9 +61,10 @@ pub struct RunOptions {
 
 /// Jaw gap on each side of the object while approaching it on the table, m.
 const TABLE_JAW_GAP_M: f64 = 0.008;
-/// Jaw gaps on each side tried in turn when regrasping on the tray (the packer reserves one
-/// jaw thickness beside the box along the grip axis; the thesis opened 2 mm to let go), m.
-const TRAY_JAW_GAPS_M: [f64; 2] = [0.005, 0.0025];
+/// Jaw gaps on each side tried in turn when regrasping on the tray (the packer keeps one jaw
+/// thickness plus `place.regrasp_margin_m` beside the box along its grip axis; the thesis
+/// opened 2 mm to let go), m.
+const TRAY_JAW_GAPS_M: [f64; 2] = [0.003, 0.0015];
 /// Object height assumed when the planner has no estimate (the guarded segment starts above
 /// it), m.
 const UNKNOWN_HEIGHT_M: f64 = 0.06;
@@ -74,6 +76,8 @@ const EMPTY_JAWS_M: f64 = 0.002;
 const PULL_THRESHOLD_N: f64 = 10.0;
 /// Robot time the robot waits at the handover for the person, s.
 const HANDOVER_WAIT_S: f64 = 30.0;
+/// Transfers pass this far above the tallest object seen, m.
+const TRAVEL_CLEARANCE_M: f64 = 0.02;
 /// Consecutive failed attempts after which picking stops.
 const MAX_FAILED_ATTEMPTS: usize = 3;
 
@@ -84,6 +88,7 @@ struct Cell<'a> {
     live: LiveRun,
     drv: Pg70Driver,
     grasp_client: iceoryx2::port::client::Client<ipc::Service, GraspRequest, (), GraspResponse, ()>,
+    frames: FrameSubscriber,
     place_client: iceoryx2::port::client::Client<ipc::Service, PlaceRequest, (), PlaceResponse, ()>,
     q: JointVector,
     next_request: u64,
@@ -93,6 +98,8 @@ struct Cell<'a> {
     overrides: u64,
     start_psi: f64,
     method: u32,
+    /// The tallest object height seen (planner estimates, ledger), m.
+    tallest_m: f64,
 }
 
 use iceoryx2::prelude::ipc;
@@ -128,6 +135,23 @@ impl Cell<'_> {
     /// Plans and executes a move from the current joints.
     fn execute(&mut self, m: SequenceMove) -> Result<bench::Executed> {
         let mut req = m.request.clone();
+        // A retry starts where its first waypoint is: drop it rather than a zero-length segment.
+        let here = self.planner.ik.arm().fk_tool(&self.q);
+        while req.waypoints.len() > 1 {
+            let w = req.waypoints[0].pose;
+            let close = (w.translation.vector - here.translation.vector).norm() < 1e-4
+                && w.rotation.angle_to(&here.rotation) < 1e-5;
+            if !close {
+                break;
+            }
+            req.waypoints.remove(0);
+            if !req.labels.is_empty() {
+                req.labels.remove(0);
+            }
+            if let Some(g) = req.guarded_from.as_mut() {
+                *g = g.saturating_sub(1);
+            }
+        }
         if m.ends_at_start {
             req.end_psi = Some(self.start_psi);
         }
@@ -207,20 +231,51 @@ impl Cell<'_> {
     }
 
     /// A grasp plan of a frame taken at rest at or after `after_s` (robot time).
-    /// A grasp plan of the latest frame, taken at rest at or after `after_s` (robot time), with
-    /// `earlier` (a frame from a pose a baseline away) as the second frame for the heights.
-    fn plan_grasp(&mut self, after_s: f64, earlier: Option<u64>) -> Result<GraspResponse> {
+    /// The sequence number of the first camera frame captured at or after `after_s` (robot
+    /// time), letting robot time run until the camera delivers one.
+    fn fresh_frame(&mut self, after_s: f64) -> Result<u64> {
+        let t0 = self.live.t0_ns();
         let deadline = Instant::now() + Duration::from_secs(120);
+        loop {
+            let mut fresh = None;
+            while let Some(f) = self
+                .frames
+                .receive()
+                .map_err(|e| anyhow!("unable to receive camera/frame since {e:?}"))?
+            {
+                let h = *f.user_header();
+                let t = h.capture_robot_time_ns.saturating_sub(t0) as f64 * 1e-9;
+                if t + 1e-9 >= after_s && fresh.is_none() {
+                    fresh = Some(h.seq);
+                }
+            }
+            if let Some(seq) = fresh {
+                return Ok(seq);
+            }
+            if Instant::now() > deadline {
+                bail!(
+                    "unable to look at the table since no camera frame arrived within 120 s of wall time"
+                );
+            }
+            self.live.tick();
+        }
+    }
+
+    /// A grasp plan of the first frame taken at rest at or after `after_s` (robot time), with
+    /// `earlier` (a frame from a pose a baseline away) as the second frame for the heights.
+    fn plan_grasp(&mut self, after_s: f64, earlier: Option<u64>) -> Result<(GraspResponse, u64)> {
+        let seq = self.fresh_frame(after_s)?;
+        let deadline = Instant::now() + Duration::from_secs(30);
         loop {
             let s = self.live.poll().ok_or_else(|| anyhow!("no robot state"))?;
             let req = GraspRequest {
                 request_id: self.request_id(),
                 robot_time_ns: s.robot_time_ns,
                 wall_time_ns: shared_types::clock::monotonic_ns(),
-                flags: GRASP_FLAG_LATEST | earlier.map_or(0, |_| GRASP_FLAG_TWO_FRAMES),
+                frame_seq: seq,
+                flags: earlier.map_or(0, |_| GRASP_FLAG_TWO_FRAMES),
                 frame2_seq: earlier.unwrap_or(0),
                 method: self.method,
-                ..GraspRequest::default()
             };
             let pending = self
                 .grasp_client
@@ -228,40 +283,37 @@ impl Cell<'_> {
                 .map_err(|e| anyhow!("unable to send a planner/grasp request since {e:?}"))?;
             let asked = Instant::now();
             let mut answer = None;
-            while asked.elapsed() < Duration::from_secs(5) {
-                if let Some(r) = pending.receive().map_err(|e| {
-                    anyhow!("unable to receive the planner/grasp response since {e:?}")
-                })? {
-                    answer = Some(*r.payload());
-                    break;
+            while answer.is_none() && asked.elapsed() < Duration::from_secs(10) {
+                answer = pending
+                    .receive()
+                    .map_err(|e| {
+                        anyhow!("unable to receive the planner/grasp response since {e:?}")
+                    })?
+                    .map(|r| *r.payload());
+                if answer.is_none() {
+                    std::thread::sleep(Duration::from_millis(1));
                 }
-                std::thread::sleep(Duration::from_millis(1));
+            }
+            match answer {
+                Some(r) if r.status() == Some(GraspStatus::FrameGone) && r.newest_seq > seq => {
+                    bail!(
+                        "unable to plan a grasp since the planner no longer holds frame {seq} (it holds {}..={})",
+                        r.oldest_seq,
+                        r.newest_seq
+                    );
+                }
+                // The planner may not have taken the frame off camera/frame yet.
+                Some(r) if r.status() == Some(GraspStatus::FrameGone) => {}
+                Some(r) => return Ok((r, seq)),
+                None => {}
             }
             if Instant::now() > deadline {
                 bail!(
-                    "unable to plan a grasp since the planner gave no plan of a fresh frame within 120 s"
+                    "unable to plan a grasp since planner/grasp gave no answer for frame {seq} within 30 s"
                 );
             }
-            match answer {
-                Some(r) if r.status() == Some(GraspStatus::FrameGone) || r.status().is_none() => {}
-                Some(r) => {
-                    let frame_s =
-                        r.frame_robot_time_ns.saturating_sub(self.live_t0_ns()) as f64 * 1e-9;
-                    if frame_s + 1e-9 >= after_s {
-                        return Ok(r);
-                    }
-                }
-                None => {}
-            }
-            // No (fresh) frame yet: let robot time run so the camera renders one.
-            for _ in 0..20 {
-                self.live.tick();
-            }
+            std::thread::sleep(Duration::from_millis(5));
         }
-    }
-
-    fn live_t0_ns(&mut self) -> u64 {
-        self.live.t0_ns()
     }
 
     fn plan_place(&mut self, ledger: &Ledger, object: PlaceObject) -> Result<PlaceResponse> {
@@ -348,10 +400,16 @@ impl Cell<'_> {
         self.phase(name, object, |c| c.execute(m).map(|_| ()))
     }
 
+    /// Transfer height: the configured travel height, or higher above the tallest object
+    /// seen on the table or journalled on the tray.
     fn travel_z(&self) -> f64 {
         let floor = self.geo.tray.translation.z;
         let table = self.geo.table.translation.z;
-        floor.max(table) + self.geo.travel_height_m
+        floor.max(table)
+            + self
+                .geo
+                .travel_height_m
+                .max(self.tallest_m + TRAVEL_CLEARANCE_M)
     }
 }
 
@@ -504,6 +562,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         let _ = std::fs::remove_file(&ledger_path);
     }
     let mut ledger = Ledger::open(&ledger_path)?;
+    // The planner writes this run's grasp overlays here.
+    let _ = std::fs::remove_dir_all(opts.out.join("overlays"));
     let wall0 = Instant::now();
     let planner = bench::planner(&cfg, None);
     let arm = *planner.ik.arm();
@@ -548,6 +608,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
             &prefix,
             "--method",
             &opts.method,
+            "--overlay-dir",
+            &opts.out.join("overlays").to_string_lossy(),
         ]
         .map(String::from),
         &opts.out.join("planner.log"),
@@ -562,6 +624,8 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         .client_builder()
         .create()
         .map_err(|e| anyhow!("unable to create the planner/place client since {e:?}"))?;
+    let frames_svc = open_camera_frame(live.node()).map_err(|e| anyhow!("{e}"))?;
+    let frames = frame_subscriber(&frames_svc).map_err(|e| anyhow!("{e}"))?;
     let drv = Pg70Driver::open(&pty, DriverConfig::from_config(&cfg))?;
     let start_psi = planner
         .ik
@@ -575,6 +639,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         live,
         drv,
         grasp_client,
+        frames,
         place_client,
         q: cfg.cell.start_q_rad,
         next_request: 0,
@@ -584,6 +649,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         overrides: 0,
         start_psi,
         method,
+        tallest_m: 0.0,
     };
     let mut rows = Vec::new();
     let stop_reason = match run_cell(&mut cell, &mut ledger, opts, &mut rows) {
@@ -659,7 +725,7 @@ fn run_cell(
             break;
         }
         let index = rows.len();
-        let first = cell.phase("look and plan a grasp", Some(index), |c| {
+        let (first, first_seq) = cell.phase("look and plan a grasp", Some(index), |c| {
             c.plan_grasp(at_rest_s + 0.05, None)
         })?;
         let plan = if opts.stereo && first.status() == Some(GraspStatus::Planned) {
@@ -692,8 +758,8 @@ fn run_cell(
                 c.execute(m).map(|_| ())
             })?;
             let rest = cell.now_s();
-            let two = cell.phase("look again, plan with two frames", Some(index), |c| {
-                c.plan_grasp(rest + 0.05, Some(first.frame_seq))
+            let (two, _) = cell.phase("look again, plan with two frames", Some(index), |c| {
+                c.plan_grasp(rest + 0.05, Some(first_seq))
             })?;
             if two.status() == Some(GraspStatus::Planned) {
                 two
@@ -714,6 +780,13 @@ fn run_cell(
                 break;
             }
         }
+        let seen = plan
+            .objects()
+            .iter()
+            .map(|o| o.height_m)
+            .filter(|h| h.is_finite() && *h < 0.3)
+            .fold(0.0, f64::max);
+        cell.tallest_m = cell.tallest_m.max(seen);
         let Some(choice) = choose_grasp(cell, &plan) else {
             stop_reason = format!(
                 "none of the {} planned grasps is reachable in the task configuration {}",
@@ -737,6 +810,7 @@ fn run_cell(
             &placement,
             height_est,
         );
+        row.overlay = format!("overlays/grasp-{}.png", plan.request_id);
         let outcome = pick_and_place(
             cell, ledger, &choice, &placement, height_est, length, &mut row,
         );
@@ -758,6 +832,7 @@ fn run_cell(
     for e in entries {
         let row = rows.iter_mut().find(|r| r.ledger_id == Some(e.id));
         let index = row.as_ref().map(|r| r.index);
+        cell.tallest_m = cell.tallest_m.max(e.height_m);
         let res = unpack(cell, ledger, &e, index);
         if let Some(r) = row {
             r.handed_over = res.is_ok();
@@ -765,7 +840,17 @@ fn run_cell(
                 r.outcome = format!("{}; unpack failed: {err:#}", r.outcome);
             }
         }
-        res?;
+        if let Err(err) = res {
+            // Left on the tray (the ledger still lists it); back to the start and go on.
+            eprintln!(
+                "supervisor: ledger entry {} stays on the tray: {err:#}",
+                e.id
+            );
+            cell.phase("open the jaws", index, |c| {
+                c.jaws_to(c.cfg.gripper.opening_max_m)
+            })?;
+            cell.return_to_start("back to start (recover)", index, true)?;
+        }
     }
     if !ledger.entries().is_empty() || cell.q != cell.cfg.cell.start_q_rad {
         cell.return_to_start("back to start", None, false)?;
@@ -1040,6 +1125,12 @@ fn unpack(
     cell.phase("lift, to the handover pose", index, |c| {
         c.execute(m).map(|_| ())
     })?;
+    if cell.drv.state()?.opening_m < EMPTY_JAWS_M {
+        bail!(
+            "ledger entry {} slipped out of the jaws on the way to the handover",
+            e.id
+        );
+    }
     cell.phase("wait for the person's pull", index, |c| {
         let t0 = c.now_s();
         loop {

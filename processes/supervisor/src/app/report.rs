@@ -57,6 +57,8 @@ pub struct ObjectRow {
     pub ledger_id: Option<u64>,
     /// Handed to the person.
     pub handed_over: bool,
+    /// The planner's overlay of the grasp plan (relative to the report).
+    pub overlay: String,
 }
 
 impl ObjectRow {
@@ -86,6 +88,7 @@ impl ObjectRow {
             outcome: "started".into(),
             ledger_id: None,
             handed_over: false,
+            overlay: String::new(),
         }
     }
 }
@@ -204,13 +207,13 @@ impl RunReport {
         );
         let _ = writeln!(
             s,
-            "| # | grasp (table) x, y [m] | yaw [rad] | opening [mm] | height est. [mm] | planning [ms] | slot on tray x, y, w, h [mm] | gripped [mm] | outcome | handed over |"
+            "| # | grasp (table) x, y [m] | yaw [rad] | opening [mm] | height est. [mm] | planning [ms] | slot on tray x, y, w, h [mm] | gripped [mm] | outcome | handed over | overlay |"
         );
-        let _ = writeln!(s, "|---:|---|---:|---:|---:|---:|---|---:|---|---|");
+        let _ = writeln!(s, "|---:|---|---:|---:|---:|---:|---|---:|---|---|---|");
         for o in &self.objects {
             let _ = writeln!(
                 s,
-                "| {} | {:.3}, {:.3} | {:.2} | {:.1} | {:.1} | {:.1} | {:.0}, {:.0}, {:.0}, {:.0}{} | {:.1} | {} | {} |",
+                "| {} | {:.3}, {:.3} | {:.2} | {:.1} | {:.1} | {:.1} | {:.0}, {:.0}, {:.0}, {:.0}{} | {:.1} | {} | {} | [png]({}) |",
                 o.index + 1,
                 o.grasp_x_m,
                 o.grasp_y_m,
@@ -225,7 +228,8 @@ impl RunReport {
                 if o.rotated { " (turned)" } else { "" },
                 o.grip_width_m * 1e3,
                 o.outcome,
-                if o.handed_over { "yes" } else { "no" }
+                if o.handed_over { "yes" } else { "no" },
+                o.overlay
             );
         }
         let _ = writeln!(s, "\n## Phases (robot time)\n");
@@ -248,7 +252,7 @@ impl RunReport {
         }
         let _ = writeln!(
             s,
-            "\nPictures: `timeline.svg` (phases over robot time), `tray.svg` (the tray as packed), `tcp_speed.svg`."
+            "\nPictures: `timeline.svg` (phases over robot time), `tray.svg` (the tray as packed), `tcp_speed.svg`, and per attempt the planner's grasp overlay in `overlays/` (thesis colours: red regions, green common segment, pink midpoint, light-blue min-area box)."
         );
         s
     }
