@@ -240,23 +240,8 @@ pub fn stereo_height(
             curve.push((h, v));
         }
     }
-    let plateau = top(&curve);
-    // the outline parallax's height ([`boundary_height`]) wins when it is higher and the
-    // silhouettes do not contradict it (overlap within `PARALLAX_IOU` of the best)
-    if let (Some(hp), Some(hb)) = (plateau, boundary_height(o1, cam1, o2, cam2)?)
-        && hb > hp
-        && let Some(v) = iou(hb)?
-    {
-        let best = curve.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
-        if v >= best - PARALLAX_IOU {
-            return Ok(Some(hb));
-        }
-    }
-    Ok(plateau)
+    Ok(top(&curve))
 }
-
-/// How far below the best silhouette overlap the outline-parallax height may be.
-const PARALLAX_IOU: f64 = 0.06;
 
 /// Overlap (IoU) below the best that still counts as the plateau of the stereo height scan.
 const PLATEAU_IOU: f64 = 0.006;
@@ -294,83 +279,4 @@ pub fn stereo_heights(
             stereo_height(o, cam1, &objs2[j], cam2)
         })
         .collect()
-}
-
-/// Height of an object's top from the parallax of its outline points between two frames: every
-/// sampled point of the first outline is projected at heights 0–0.15 m (2.5 mm steps) into the
-/// second frame; where the distance to the second outline has a clear minimum (under 1.5 px,
-/// at least 3 px below the worst), that height is the point's. Table-level outline parts (the
-/// bottom of a visible wall, a cast shadow) give ≈ 0, the top's edges the top height: the top is
-/// the 80th percentile. `None` with fewer than 12 informative points (e.g. edges along the
-/// baseline only).
-pub fn boundary_height(
-    o1: &ObjectModel,
-    cam1: &Camera,
-    o2: &ObjectModel,
-    cam2: &Camera,
-) -> opencv::Result<Option<f64>> {
-    if o1.contour.len() < 8 || o2.contour.len() < 8 {
-        return Ok(None);
-    }
-    // distance to the second outline, in a padded box around it
-    let pad = 8;
-    let b = o2.bbox;
-    let (x0, y0) = (b.x - pad, b.y - pad);
-    let (w, h) = (b.width + 2 * pad, b.height + 2 * pad);
-    let mut edge = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(255.0))?;
-    let mut pts: Vector<Vector<Point>> = Vector::new();
-    pts.push(
-        o2.contour
-            .iter()
-            .map(|p| Point::new(p.x - x0, p.y - y0))
-            .collect(),
-    );
-    imgproc::polylines(
-        &mut edge,
-        &pts,
-        true,
-        Scalar::all(0.0),
-        1,
-        imgproc::LINE_8,
-        0,
-    )?;
-    let mut dist = Mat::default();
-    imgproc::distance_transform(&edge, &mut dist, imgproc::DIST_L2, 3, core::CV_32F)?;
-    let lookup = |u: f64, v: f64| -> opencv::Result<f64> {
-        let (c, r) = (u.round() as i32 - x0, v.round() as i32 - y0);
-        if c < 0 || r < 0 || c >= w || r >= h {
-            return Ok(f64::INFINITY);
-        }
-        Ok(*dist.at_2d::<f32>(r, c)? as f64)
-    };
-    let step = (o1.contour.len() / 160).max(1);
-    let mut heights: Vec<f64> = Vec::new();
-    for p in o1.contour.iter().step_by(step) {
-        let mut best = (f64::INFINITY, 0.0);
-        let mut worst: f64 = 0.0;
-        for k in 0..=60 {
-            let z = k as f64 * 0.0025;
-            let Some(q) = cam1.pixel_to_table(p.x as f64, p.y as f64, z) else {
-                continue;
-            };
-            let Some((u, v)) = cam2.table_to_pixel(&nalgebra::Point3::new(q.x, q.y, z)) else {
-                continue;
-            };
-            let d = lookup(u, v)?;
-            if d < best.0 {
-                best = (d, z);
-            }
-            if d.is_finite() {
-                worst = worst.max(d);
-            }
-        }
-        if best.0 < 1.5 && worst - best.0 > 3.0 {
-            heights.push(best.1);
-        }
-    }
-    if heights.len() < 12 {
-        return Ok(None);
-    }
-    heights.sort_by(f64::total_cmp);
-    Ok(Some(heights[(heights.len() as f64 * 0.8) as usize]))
 }

@@ -251,23 +251,3 @@ fn too_wide_object_is_rejected_by_improved() {
         p.objects[0].reason
     );
 }
-
-#[test]
-fn outline_parallax_gives_the_top_height() {
-    // a 4 cm tall block: its outline points, projected at the right height into the second
-    // frame, land on the second outline
-    let blk = box_prism(-0.10, 0.05, 0.3, 0.04, 0.025, 0.04, 35.0);
-    let cam1 = camera_at(0.0, 0.0);
-    let cam2 = camera_at(-0.05, 0.0);
-    let img1 = synthetic::render(&cam1, std::slice::from_ref(&blk), 185.0, 3.0, 1).unwrap();
-    let img2 = synthetic::render(&cam2, std::slice::from_ref(&blk), 185.0, 3.0, 2).unwrap();
-    let cfg = GraspConfig::default();
-    let mut mt = crate::vision::model::ModelTimings::default();
-    let m1 = crate::vision::model::model_objects(&img1, &cfg, &mut mt).unwrap();
-    let m2 = crate::vision::model::model_objects(&img2, &cfg, &mut mt).unwrap();
-    assert_eq!((m1.len(), m2.len()), (1, 1));
-    let h = super::footprint::boundary_height(&m1[0], &cam1, &m2[0], &cam2)
-        .unwrap()
-        .expect("a height");
-    assert!((h - 0.04).abs() < 0.006, "height {h}");
-}
