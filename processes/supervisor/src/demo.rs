@@ -248,15 +248,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let moves = showcase_moves(&cfg)?;
 
-    let bench_opts = BenchOptions {
-        config: opts.config.clone(),
-        objects: 1,
-        tcp_accel_mps2: None,
-        out: opts.out.clone(),
-        dry_run: false,
-        prefix: opts.prefix.clone(),
-        max_moves: None,
-    };
+    let bench_opts = BenchOptions::live(&opts.config, &opts.out, opts.prefix.clone());
     eprintln!("demo: starting fri-servo and robot-sim (lockstep clock)");
     let mut live = LiveRun::start(&bench_opts, &cfg)?;
     let result = execute_all(&cfg, &planner, start_psi, &moves, &mut live);

@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 
 use crate::gripper::{DriverConfig, Pg70Driver};
 use crate::motion::bench::{self, BenchOptions, Executor, Sample};
-use crate::motion::collision::{Aabb, HeldObject};
+use crate::motion::collision::HeldObject;
 use crate::motion::live::{ChildProc, LiveRun, sibling_binary};
 use crate::motion::plan::{MoveRequest, Planner};
 use crate::motion::sequence::{SequenceGeometry, SequenceMove, jaw_yaw, nearest_equivalent_yaw};
@@ -568,15 +568,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
     let planner = bench::planner(&cfg, None);
     let arm = *planner.ik.arm();
     let geo = bench::geometry(&cfg, &arm);
-    let bopts = BenchOptions {
-        config: opts.config.clone(),
-        objects: 1,
-        tcp_accel_mps2: None,
-        out: opts.out.clone(),
-        dry_run: false,
-        prefix: opts.prefix.clone(),
-        max_moves: None,
-    };
+    let bopts = BenchOptions::live(&opts.config, &opts.out, opts.prefix.clone());
     let mut live = LiveRun::start_with(
         &bopts,
         &cfg,
@@ -858,15 +850,6 @@ fn run_cell(
     Ok(stop_reason)
 }
 
-fn held_object(length_m: f64, width_m: f64, height_m: f64) -> HeldObject {
-    HeldObject {
-        tool_box: Aabb {
-            min: Vector3::new(-0.5 * length_m, -0.5 * width_m, -height_m),
-            max: Vector3::new(0.5 * length_m, 0.5 * width_m, 0.0),
-        },
-    }
-}
-
 /// One pick and place; `Ok(false)` when the grasp failed (the arm is back at the start).
 fn pick_and_place(
     cell: &mut Cell<'_>,
@@ -932,7 +915,7 @@ fn pick_and_place(
         cell.return_to_start("back to start (empty jaws)", i, true)?;
         return Ok(false);
     }
-    let held = held_object(length, width, h);
+    let held = HeldObject::gripped(length, width, h);
     let travel_z = cell.travel_z();
     let lift = SequenceGeometry::above(&grasp, travel_z - table_z);
     let place = pose7(&placement.place_pose);
@@ -1113,7 +1096,7 @@ fn unpack(
             guarded_from: None,
             slow_speed_mps: cell.geo.guarded_speed_mps,
             guard: None,
-            held: Some(held_object(length, width, h)),
+            held: Some(HeldObject::gripped(length, width, h)),
             end_psi: None,
             lift_off_m: cell.geo.lift_off_m(),
             finger_half_span_m: Some(0.5 * width + cell.cfg.gripper.finger_thickness_m),
@@ -1160,4 +1143,55 @@ fn unpack(
     cell.phase("let go", index, |c| c.jaws_to(width + 0.02))?;
     ledger.removed(e.id)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_placement_model_comes_from_the_chosen_objects_min_area_box() {
+        let mut r = GraspResponse {
+            n_objects: 2,
+            ..GraspResponse::default()
+        };
+        // Object 1: a 0.10 × 0.02 box at (0.05, −0.02), turned by 0.3 rad, 18 mm tall.
+        let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+        let corners = [(-0.05, -0.01), (0.05, -0.01), (0.05, 0.01), (-0.05, 0.01)];
+        for (i, (x, y)) in corners.iter().enumerate() {
+            r.objects[1].box_table_m[2 * i] = 0.05 + c * x - s * y;
+            r.objects[1].box_table_m[2 * i + 1] = -0.02 + s * x + c * y;
+        }
+        r.objects[1].height_m = 0.018;
+        let cand = GraspCandidate {
+            x_m: 0.052,
+            y_m: -0.019,
+            yaw_rad: 0.3 + std::f64::consts::FRAC_PI_2,
+            opening_m: 0.04,
+            ..GraspCandidate::default()
+        };
+        let choice = Choice {
+            object: 1,
+            candidate: cand,
+            pose: Isometry3::identity(),
+            rank: 3,
+        };
+        let (o, h, [long, short]) = place_object(&r, &choice).unwrap();
+        assert!((o.center_m[0] - 0.05).abs() < 1e-12 && (o.center_m[1] + 0.02).abs() < 1e-12);
+        assert!((o.size_m[0] - 0.10).abs() < 1e-12 && (o.size_m[1] - 0.02).abs() < 1e-12);
+        assert!((o.angle_rad - 0.3).abs() < 1e-12);
+        assert_eq!(o.grasp_point_m, [0.052, -0.019]);
+        assert!((h - 0.018).abs() < 1e-12 && long == o.size_m[0] && short == o.size_m[1]);
+        // A degenerate box (all corners in one point) is an error, not a zero-size placement.
+        r.objects[1].box_table_m = [0.0; 8];
+        let e = place_object(&r, &choice).unwrap_err().to_string();
+        assert!(e.contains("degenerate"), "{e}");
+        // NaN heights (no estimate) become 0 = unknown.
+        r.objects[1].box_table_m[2] = 0.1;
+        r.objects[1].box_table_m[4] = 0.1;
+        r.objects[1].box_table_m[5] = 0.02;
+        r.objects[1].box_table_m[7] = 0.02;
+        r.objects[1].height_m = f64::NAN;
+        assert_eq!(place_object(&r, &choice).unwrap().1, 0.0);
+    }
 }

@@ -57,6 +57,21 @@ pub struct BenchOptions {
     pub max_moves: Option<usize>,
 }
 
+impl BenchOptions {
+    /// A live run of one object with the config's limits (the showcase and the application).
+    pub fn live(config: &Path, out: &Path, prefix: Option<String>) -> Self {
+        BenchOptions {
+            config: config.to_path_buf(),
+            objects: 1,
+            tcp_accel_mps2: None,
+            out: out.to_path_buf(),
+            dry_run: false,
+            prefix,
+            max_moves: None,
+        }
+    }
+}
+
 /// One executed sample (robot time from the start of the run).
 #[derive(Debug, Clone, Copy)]
 pub struct Sample {

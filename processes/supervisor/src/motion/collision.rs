@@ -48,6 +48,19 @@ pub struct HeldObject {
     pub tool_box: Aabb,
 }
 
+impl HeldObject {
+    /// An object of `length × width × height` gripped across its width with the jaw tips at
+    /// its bottom: it spans tool x (length), tool y (between the jaws) and −z (up from the tips).
+    pub fn gripped(length_m: f64, width_m: f64, height_m: f64) -> Self {
+        HeldObject {
+            tool_box: Aabb {
+                min: Vector3::new(-0.5 * length_m, -0.5 * width_m, -height_m),
+                max: Vector3::new(0.5 * length_m, 0.5 * width_m, 0.0),
+            },
+        }
+    }
+}
+
 /// What hit what.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error(

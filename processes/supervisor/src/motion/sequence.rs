@@ -14,7 +14,7 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use shared_types::motion::{ForceGuard, guard_axis, guard_frame};
 use std::f64::consts::PI;
 
-use super::collision::{Aabb, HeldObject};
+use super::collision::HeldObject;
 use super::ik::wrap;
 use super::path::Waypoint;
 use super::plan::MoveRequest;
@@ -67,15 +67,8 @@ pub struct BenchObject {
 
 impl BenchObject {
     fn held(&self) -> HeldObject {
-        // Gripped across its width with the jaw tips at its bottom: it spans tool x (its
-        // length), tool y (width, between the jaws) and −z (up from the tips).
         let [l, w, h] = self.size_m;
-        HeldObject {
-            tool_box: Aabb {
-                min: Vector3::new(-0.5 * l, -0.5 * w, -h),
-                max: Vector3::new(0.5 * l, 0.5 * w, 0.0),
-            },
-        }
+        HeldObject::gripped(l, w, h)
     }
 }
 
