@@ -791,7 +791,7 @@ fn run_cell(
             c.plan_place(ledger, object)
         })?;
         if placement.status() != Some(PlaceStatus::Placed) {
-            stop_reason = format!("tray full: {}", placement.reason_text());
+            stop_reason = placement.reason_text();
             break;
         }
         let mut row = ObjectRow::from_plans(
