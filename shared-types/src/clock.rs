@@ -39,14 +39,15 @@ pub fn s_to_ns(s: f64) -> u64 {
 
 /// One busy/idle flag of a lockstep participant.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
-#[type_name("tidyarm::v1::ClockFlag")]
+#[type_name("tidyarm::v2::ClockFlag")]
 #[repr(C)]
 pub struct ClockFlag {
     /// Unique per participant (e.g. `pid << 16 | index`).
     pub participant_id: u64,
     /// Process id of the participant (liveness: a gone pid counts as idle).
     pub pid: u32,
-    /// 1 = busy (robot time must not advance), 0 = idle, 2 = leaving (deregister).
+    /// One of [`clock_busy`]: 1 = busy (robot time must not advance), 0 = idle, 2 = leaving
+    /// (deregister), 3 = idle for `idle_cycles` more cycles, then busy.
     pub busy: u32,
     /// Increments with every flag the participant sends.
     pub seq: u64,
@@ -54,6 +55,9 @@ pub struct ClockFlag {
     pub robot_time_ns: u64,
     /// CLOCK_MONOTONIC when sent, ns.
     pub wall_time_ns: u64,
+    /// With [`clock_busy::IDLE_FOR`]: how many more MSRs may go out before the participant
+    /// counts as busy (a deterministic step, whatever the participant's scheduling).
+    pub idle_cycles: u64,
     /// Participant name, NUL-padded ASCII (for reports).
     pub name: [u8; 32],
 }
@@ -66,6 +70,8 @@ pub mod clock_busy {
     pub const BUSY: u32 = 1;
     /// Leaving: forget this participant.
     pub const LEAVING: u32 = 2;
+    /// Idle for `idle_cycles` more cycles, then busy until the next flag.
+    pub const IDLE_FOR: u32 = 3;
 }
 
 impl ClockFlag {
@@ -82,6 +88,7 @@ impl ClockFlag {
             seq,
             robot_time_ns,
             wall_time_ns: monotonic_ns(),
+            idle_cycles: 0,
             name: n,
         }
     }

@@ -360,8 +360,12 @@ impl ClockParticipant {
         Ok(p)
     }
     fn send(&mut self, busy: u32, robot_time_ns: u64) -> Result<(), IpcError> {
+        self.send_flag(busy, robot_time_ns, 0)
+    }
+    fn send_flag(&mut self, busy: u32, robot_time_ns: u64, cycles: u64) -> Result<(), IpcError> {
         self.seq += 1;
-        let f = ClockFlag::new(self.id, &self.name, busy, self.seq, robot_time_ns);
+        let mut f = ClockFlag::new(self.id, &self.name, busy, self.seq, robot_time_ns);
+        f.idle_cycles = cycles;
         self.publisher
             .send_copy(f)
             .map(|_| ())
@@ -378,6 +382,11 @@ impl ClockParticipant {
     /// Idle.
     pub fn set_idle(&mut self, robot_time_ns: u64) -> Result<(), IpcError> {
         self.send(clock_busy::IDLE, robot_time_ns)
+    }
+    /// Idle for exactly `cycles` more cycles, then busy again (lockstep): robot time advances by
+    /// that many periods however late this process gets the CPU back.
+    pub fn set_idle_for(&mut self, cycles: u64, robot_time_ns: u64) -> Result<(), IpcError> {
+        self.send_flag(clock_busy::IDLE_FOR, robot_time_ns, cycles)
     }
     /// Participant id.
     pub fn id(&self) -> u64 {

@@ -468,9 +468,10 @@ fn realtime_loop(krc: &mut Krc, sock: &KrcSocket, setup: &mut LoopSetup) {
     }
 }
 
-/// Busy/idle registry of the lockstep clock.
+/// Busy/idle registry of the lockstep clock: per participant its newest flag, when its
+/// liveness was last checked, and (for `IDLE_FOR`) the cycles it still allows.
 struct ClockRegistry {
-    flags: HashMap<u64, (ClockFlag, u64)>,
+    flags: HashMap<u64, (ClockFlag, u64, u64)>,
 }
 
 impl ClockRegistry {
@@ -481,9 +482,18 @@ impl ClockRegistry {
             let keep = self
                 .flags
                 .get(&f.participant_id)
-                .is_some_and(|(old, _)| old.seq > f.seq);
+                .is_some_and(|(old, _, _)| old.seq > f.seq);
             if !keep {
-                self.flags.insert(f.participant_id, (f, 0));
+                self.flags.insert(f.participant_id, (f, 0, f.idle_cycles));
+            }
+        }
+    }
+
+    /// One MSR went out: `IDLE_FOR` participants allow one cycle less.
+    fn cycle_sent(&mut self) {
+        for (f, _, left) in self.flags.values_mut() {
+            if f.busy == clock_busy::IDLE_FOR {
+                *left = left.saturating_sub(1);
             }
         }
     }
@@ -493,8 +503,10 @@ impl ClockRegistry {
         let now = monotonic_ns();
         let mut dead = Vec::new();
         let mut busy = false;
-        for (id, (f, checked)) in self.flags.iter_mut() {
-            if f.busy != clock_busy::BUSY {
+        for (id, (f, checked, left)) in self.flags.iter_mut() {
+            let holds =
+                f.busy == clock_busy::BUSY || (f.busy == clock_busy::IDLE_FOR && *left == 0);
+            if !holds {
                 continue;
             }
             if now.saturating_sub(*checked) > 50_000_000 {
@@ -545,6 +557,7 @@ fn lockstep_loop(krc: &mut Krc, sock: &KrcSocket, setup: &mut LoopSetup) -> Resu
             }
             std::thread::sleep(Duration::from_micros(100));
         }
+        reg.cycle_sent();
         let deadline_rt = realtime_ns();
         let (mut send_rt, reachable) = send_msr(krc, sock, servo, &mut out);
         let start = monotonic_ns();

@@ -297,10 +297,23 @@ impl LiveRun {
     }
 
     /// Lets robot time advance briefly (idle), then freezes it again (busy) and reads the state.
+    /// Lets robot time advance by exactly one cycle (the simulator's lockstep barrier counts
+    /// it: `IDLE_FOR 1`) and returns the state of that cycle, so robot time measured here does
+    /// not depend on how long this process waited for the CPU.
     pub fn tick(&mut self) -> Option<RobotState> {
         let now = self.last.map_or(0, |s| s.robot_time_ns);
-        let _ = self.clock.set_idle(now);
-        std::thread::sleep(Duration::from_micros(100));
+        let _ = self.clock.set_idle_for(1, now);
+        let t0 = Instant::now();
+        let mut fresh = false;
+        while !fresh && t0.elapsed() < Duration::from_millis(200) {
+            while let Ok(Some(s)) = self.sub.receive() {
+                fresh |= s.payload().robot_time_ns > now;
+                self.last = Some(*s.payload());
+            }
+            if !fresh {
+                std::thread::yield_now();
+            }
+        }
         let _ = self.clock.set_busy(now);
         self.poll()
     }
@@ -396,7 +409,11 @@ impl Executor for LiveRun {
             c.stamp_wall_ns = shared_types::clock::monotonic_ns();
             self.send(c)?;
         }
-        let t_start_ns = start.robot_time_ns;
+        // The move's robot time counts from the cycle the servo started the trajectory (its
+        // own trajectory clock): in lockstep the cycles before the servo's helper thread hands
+        // it the command are an artefact of a loaded test machine, not motion.
+        let mut t_start_ns = start.robot_time_ns;
+        let mut started = false;
         let mut samples = Vec::new();
         let deadline = Instant::now() + Duration::from_secs(120);
         let end_state = loop {
@@ -404,6 +421,17 @@ impl Executor for LiveRun {
                 bail!("move {} did not finish within 120 s of wall time", mv.name);
             }
             let Some(s) = self.tick() else { continue };
+            if !started
+                && s.active_id >= first
+                && s.active_id <= last_id
+                && s.traj_time_s.is_finite()
+            {
+                started = true;
+                t_start_ns = s
+                    .robot_time_ns
+                    .saturating_sub((s.traj_time_s.max(0.0) * 1e9).round() as u64)
+                    .max(start.robot_time_ns);
+            }
             if s.speed_override != 0 && std::env::var_os("TIDYARM_DEBUG_OVERRIDE").is_some() {
                 eprintln!(
                     "override t {:.3} scale {:.3} v {:.4} traj {:.3}/{:.3} active {}",
