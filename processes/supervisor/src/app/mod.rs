@@ -78,6 +78,8 @@ const PULL_THRESHOLD_N: f64 = 10.0;
 const HANDOVER_WAIT_S: f64 = 30.0;
 /// Transfers pass this far above the tallest object seen, m.
 const TRAVEL_CLEARANCE_M: f64 = 0.02;
+/// Candidates this close (table frame) to a grasp that failed are not tried again, m.
+const FAILED_GRASP_RADIUS_M: f64 = 0.02;
 /// Consecutive failed attempts after which picking stops.
 const MAX_FAILED_ATTEMPTS: usize = 3;
 
@@ -435,7 +437,12 @@ struct Choice {
 /// guarded segment and at travel height) in the task configuration, else the best-scored
 /// reachable candidate of any object; each with the jaw direction nearer the start's
 /// first and the other one (yaw + π, the same grasp) second.
-fn choose_grasp(cell: &Cell<'_>, r: &GraspResponse) -> Option<Choice> {
+fn choose_grasp(
+    cell: &Cell<'_>,
+    r: &GraspResponse,
+    exclude: &[usize],
+    failed_at: &[[f64; 2]],
+) -> Option<Choice> {
     let mut cands: Vec<(usize, GraspCandidate)> = vec![(r.selected_object as usize, r.selected)];
     let mut rest: Vec<(usize, GraspCandidate)> = r
         .objects()
@@ -461,6 +468,14 @@ fn choose_grasp(cell: &Cell<'_>, r: &GraspResponse) -> Option<Choice> {
             .is_some()
     };
     for (rank, (object, c)) in cands.into_iter().enumerate() {
+        // Not an excluded object, and not where a grasp already failed (the same plan would
+        // fail again).
+        let near_failure = failed_at
+            .iter()
+            .any(|p| (p[0] - c.x_m).hypot(p[1] - c.y_m) < FAILED_GRASP_RADIUS_M);
+        if exclude.contains(&object) || near_failure {
+            continue;
+        }
         let h = r
             .objects()
             .get(object)
@@ -478,9 +493,14 @@ fn choose_grasp(cell: &Cell<'_>, r: &GraspResponse) -> Option<Choice> {
         for yaw in [near, near + std::f64::consts::PI] {
             let pose = crate::motion::sequence::down_pose(&Isometry3::identity(), centre, yaw);
             let approach = h + cell.geo.guarded_clearance_m + cell.geo.pre_approach_m;
-            if [0.0, approach, cell.geo.travel_height_m.max(approach)]
-                .iter()
-                .all(|dz| reach(&SequenceGeometry::above(&pose, *dz)))
+            if [
+                -cell.geo.overtravel_m,
+                0.0,
+                approach,
+                cell.geo.travel_height_m.max(approach),
+            ]
+            .iter()
+            .all(|dz| reach(&SequenceGeometry::above(&pose, *dz)))
             {
                 return Some(Choice {
                     object,
@@ -702,6 +722,7 @@ fn run_cell(
         })
     })?;
     let mut failed_in_a_row = 0;
+    let mut failed_at: Vec<[f64; 2]> = Vec::new();
     let stop_reason;
     let mut at_rest_s = cell.now_s();
     loop {
@@ -779,21 +800,46 @@ fn run_cell(
             .filter(|h| h.is_finite() && *h < 0.3)
             .fold(0.0, f64::max);
         cell.tallest_m = cell.tallest_m.max(seen);
-        let Some(choice) = choose_grasp(cell, &plan) else {
-            stop_reason = format!(
-                "none of the {} planned grasps is reachable in the task configuration {}",
-                plan.n_objects, cell.planner.gc
+        // The best reachable grasp whose object still fits on the tray (`[place] mode =
+        // skip`: an object that fits nowhere stays on the table and the others are tried).
+        let mut too_big = Vec::new();
+        let chosen = loop {
+            let Some(choice) = choose_grasp(cell, &plan, &too_big, &failed_at) else {
+                break None;
+            };
+            let (object, height_est, [length, _]) = place_object(&plan, &choice)?;
+            let placement = cell.phase("plan the placement", Some(index), |c| {
+                c.plan_place(ledger, object)
+            })?;
+            if placement.status() == Some(PlaceStatus::Placed) {
+                break Some((choice, height_est, length, placement));
+            }
+            eprintln!(
+                "supervisor: object {} fits nowhere on the tray ({}); trying another",
+                choice.object,
+                placement.reason_text()
             );
+            too_big.push(choice.object);
+            if cell.cfg.place.mode == "stop" {
+                break None;
+            }
+        };
+        let Some((choice, height_est, length, placement)) = chosen else {
+            stop_reason = if too_big.is_empty() {
+                format!(
+                    "none of the {} objects' planned grasps is reachable in the task configuration {} and away from the {} failed grasp(s)",
+                    plan.n_objects,
+                    cell.planner.gc,
+                    failed_at.len()
+                )
+            } else {
+                format!(
+                    "tray full: {} reachable object(s) on the table fit nowhere on the tray",
+                    too_big.len()
+                )
+            };
             break;
         };
-        let (object, height_est, [length, _]) = place_object(&plan, &choice)?;
-        let placement = cell.phase("plan the placement", Some(index), |c| {
-            c.plan_place(ledger, object)
-        })?;
-        if placement.status() != Some(PlaceStatus::Placed) {
-            stop_reason = placement.reason_text();
-            break;
-        }
         let mut row = ObjectRow::from_plans(
             index,
             &plan,
@@ -808,7 +854,10 @@ fn run_cell(
         );
         match outcome {
             Ok(true) => failed_in_a_row = 0,
-            Ok(false) => failed_in_a_row += 1,
+            Ok(false) => {
+                failed_in_a_row += 1;
+                failed_at.push([choice.candidate.x_m, choice.candidate.y_m]);
+            }
             Err(e) => {
                 row.outcome = format!("error: {e:#}");
                 rows.push(row);
@@ -886,6 +935,12 @@ fn pick_and_place(
         false,
         span,
     );
+    if let Err(e) = cell.planner.plan(&cell.q, &m.request) {
+        // Nothing moved: a failed attempt, not a failed run.
+        row.outcome = format!("grasp not plannable: {e}");
+        cell.return_to_start("back to start (not plannable)", i, false)?;
+        return Ok(false);
+    }
     let ex = cell.phase("grasp: over the object, guarded descent", i, |c| {
         c.execute(m)
     })?;
