@@ -33,7 +33,7 @@ use crate::gripper::{DriverConfig, Pg70Driver};
 use crate::motion::bench::{self, BenchOptions, Executor, Sample};
 use crate::motion::collision::HeldObject;
 use crate::motion::live::{ChildProc, LiveRun, sibling_binary};
-use crate::motion::plan::{MoveRequest, Planner};
+use crate::motion::plan::{MoveRequest, PlannedMove, Planner};
 use crate::motion::sequence::{SequenceGeometry, SequenceMove, jaw_yaw, nearest_equivalent_yaw};
 use ledger::{Ledger, LedgerEntry};
 use report::{ObjectRow, Phase, RunReport};
@@ -134,39 +134,34 @@ impl Cell<'_> {
         r
     }
 
-    /// Plans and executes a move from the current joints.
-    fn execute(&mut self, m: SequenceMove) -> Result<bench::Executed> {
-        let mut req = m.request.clone();
-        // A retry starts where its first waypoint is: drop it rather than a zero-length segment.
-        let here = self.planner.ik.arm().fk_tool(&self.q);
-        while req.waypoints.len() > 1 {
-            let w = req.waypoints[0].pose;
-            let close = (w.translation.vector - here.translation.vector).norm() < 1e-4
-                && w.rotation.angle_to(&here.rotation) < 1e-5;
-            if !close {
-                break;
-            }
-            req.waypoints.remove(0);
-            if !req.labels.is_empty() {
-                req.labels.remove(0);
-            }
-            if let Some(g) = req.guarded_from.as_mut() {
-                *g = g.saturating_sub(1);
-            }
-        }
+    /// Plans a move from the current joints (a retry that starts where its first waypoint is
+    /// loses that zero-length segment).
+    fn plan(&self, mut m: SequenceMove) -> Result<(PlannedMove, SequenceMove)> {
+        m.drop_coincident_waypoints(Some(&self.planner.ik.arm().fk_tool(&self.q)));
         if m.ends_at_start {
-            req.end_psi = Some(self.start_psi);
+            m.request.end_psi = Some(self.start_psi);
         }
         let mv = self
             .planner
-            .plan(&self.q, &req)
-            .with_context(|| format!("planning move {}", req.name))?;
+            .plan(&self.q, &m.request)
+            .with_context(|| format!("planning move {}", m.request.name))?;
+        Ok((mv, m))
+    }
+
+    /// Executes a planned move on the robot.
+    fn run(&mut self, (mv, m): (PlannedMove, SequenceMove)) -> Result<bench::Executed> {
         let ex = self.live.execute(&mv, &m, 0.0)?;
         self.q = ex.end_q;
         self.samples.extend(ex.samples.iter().copied());
         self.rejections += ex.rejections;
         self.overrides += ex.speed_override_cycles;
         Ok(ex)
+    }
+
+    /// Plans and executes a move from the current joints.
+    fn execute(&mut self, m: SequenceMove) -> Result<bench::Executed> {
+        let planned = self.plan(m)?;
+        self.run(planned)
     }
 
     /// Ticks the lockstep clock until the gripper reports what `pred` accepts.
@@ -935,14 +930,17 @@ fn pick_and_place(
         false,
         span,
     );
-    if let Err(e) = cell.planner.plan(&cell.q, &m.request) {
-        // Nothing moved: a failed attempt, not a failed run.
-        row.outcome = format!("grasp not plannable: {e}");
-        cell.return_to_start("back to start (not plannable)", i, false)?;
-        return Ok(false);
-    }
+    let planned = match cell.plan(m) {
+        Ok(p) => p,
+        Err(e) => {
+            // Nothing moved: a failed attempt, not a failed run.
+            row.outcome = format!("grasp not plannable: {e:#}");
+            cell.return_to_start("back to start (not plannable)", i, false)?;
+            return Ok(false);
+        }
+    };
     let ex = cell.phase("grasp: over the object, guarded descent", i, |c| {
-        c.execute(m)
+        c.run(planned)
     })?;
     let st = cell.state()?;
     if ex.guard.is_none() {

@@ -92,6 +92,45 @@ pub struct SequenceMove {
     pub thesis_moves: Vec<Vec<u32>>,
 }
 
+impl SequenceMove {
+    /// Drops every waypoint that coincides with the one before it (the first with `from`,
+    /// the pose the move starts at), with its label and thesis numbers, and keeps the guarded
+    /// segment starting at the same pose: a zero-length segment is no segment. At least one
+    /// waypoint stays.
+    pub fn drop_coincident_waypoints(&mut self, from: Option<&Isometry3<f64>>) {
+        let coincide = |a: &Isometry3<f64>, b: &Isometry3<f64>| {
+            (a.translation.vector - b.translation.vector).norm() < 1e-4
+                && a.rotation.angle_to(&b.rotation) < 1e-5
+        };
+        let r = &mut self.request;
+        let mut i = 0;
+        while i < r.waypoints.len() && r.waypoints.len() > 1 {
+            let prev = if i == 0 {
+                from.copied()
+            } else {
+                Some(r.waypoints[i - 1].pose)
+            };
+            if !prev.is_some_and(|p| coincide(&p, &r.waypoints[i].pose)) {
+                i += 1;
+                continue;
+            }
+            r.waypoints.remove(i);
+            if i < r.labels.len() {
+                r.labels.remove(i);
+            }
+            if i < self.thesis_moves.len() {
+                self.thesis_moves.remove(i);
+            }
+            // `guarded_from` counts path waypoints, the start pose being 0.
+            if let Some(k) = r.guarded_from.as_mut()
+                && *k > i
+            {
+                *k -= 1;
+            }
+        }
+    }
+}
+
 /// A downward-looking tool orientation whose jaw axis (tool y) has angle `yaw` in the base
 /// xy-plane, for a surface frame `surface` (its z up).
 pub fn down_pose(surface: &Isometry3<f64>, p: Vector3<f64>, yaw: f64) -> Isometry3<f64> {
@@ -284,26 +323,8 @@ impl SequenceGeometry {
         let mut labels = from_labels;
         labels.push("final approach (vertical)".into());
         labels.push("guarded descent".into());
-        let mut thesis = thesis;
-        // A transfer that already ends where the final approach starts (travel height equal
-        // to the pre-approach height) would leave a zero-length segment: drop it.
-        let mut i = 1;
-        while i + 2 < wps.len() {
-            let d = wps[i].pose.translation.vector - wps[i - 1].pose.translation.vector;
-            if d.norm() < 1e-4 && wps[i].pose.rotation.angle_to(&wps[i - 1].pose.rotation) < 1e-6 {
-                wps.remove(i);
-                if i < labels.len() {
-                    labels.remove(i);
-                }
-                if i < thesis.len() {
-                    thesis.remove(i);
-                }
-            } else {
-                i += 1;
-            }
-        }
         let n_before = wps.len() - 2;
-        SequenceMove {
+        let mut m = SequenceMove {
             request: MoveRequest {
                 name: name.into(),
                 waypoints: wps,
@@ -319,7 +340,11 @@ impl SequenceGeometry {
             contact: Some(ExpectedContact { tcp_z_m: contact_z }),
             ends_at_start: false,
             thesis_moves: thesis,
-        }
+        };
+        // A transfer that already ends where the final approach starts (travel height equal
+        // to the pre-approach height) would leave a zero-length segment.
+        m.drop_coincident_waypoints(None);
+        m
     }
 
     /// Moves of one pick-and-place of `o` starting at the start pose (grasp, place, return).
