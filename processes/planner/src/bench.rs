@@ -402,8 +402,8 @@ fn write_md(a: &BenchArgs, s: &serde_json::Value) -> Result<()> {
         md,
         "| scene | method | median ms | p99 ms | mean ms | n |\n|---|---|---|---|---|---|"
     )?;
-    let mut cats = Vec::new();
-    let mut med = Vec::new();
+    // (timing, method label as in the table, label in the chart)
+    let mut rows: Vec<(&serde_json::Value, String, String)> = Vec::new();
     for key in ["in_process", "serve_round_trip"] {
         for t in s[key].as_array().into_iter().flatten() {
             let m = if key == "serve_round_trip" {
@@ -411,18 +411,7 @@ fn write_md(a: &BenchArgs, s: &serde_json::Value) -> Result<()> {
             } else {
                 t["method"].as_str().unwrap_or("").to_string()
             };
-            writeln!(
-                md,
-                "| {} | {} | {:.2} | {:.2} | {:.2} | {} |",
-                t["scene"].as_str().unwrap_or(""),
-                m,
-                t["median_ms"].as_f64().unwrap_or(0.0),
-                t["p99_ms"].as_f64().unwrap_or(0.0),
-                t["mean_ms"].as_f64().unwrap_or(0.0),
-                t["n"]
-            )?;
-            cats.push(format!("{} / {}", t["scene"].as_str().unwrap_or(""), m));
-            med.push(t["median_ms"].as_f64().unwrap_or(0.0));
+            rows.push((t, m.clone(), m));
         }
     }
     for t in s["python_opencv_thesis"]["timings"]
@@ -430,19 +419,21 @@ fn write_md(a: &BenchArgs, s: &serde_json::Value) -> Result<()> {
         .into_iter()
         .flatten()
     {
+        rows.push((t, "thesis, Python + OpenCV".into(), "python thesis".into()));
+    }
+    let mut cats = Vec::new();
+    let mut med = Vec::new();
+    for (t, table_label, chart_label) in rows {
+        let scene = t["scene"].as_str().unwrap_or("");
         writeln!(
             md,
-            "| {} | thesis, Python + OpenCV | {:.2} | {:.2} | {:.2} | {} |",
-            t["scene"].as_str().unwrap_or(""),
+            "| {scene} | {table_label} | {:.2} | {:.2} | {:.2} | {} |",
             t["median_ms"].as_f64().unwrap_or(0.0),
             t["p99_ms"].as_f64().unwrap_or(0.0),
             t["mean_ms"].as_f64().unwrap_or(0.0),
             t["n"]
         )?;
-        cats.push(format!(
-            "{} / python thesis",
-            t["scene"].as_str().unwrap_or("")
-        ));
+        cats.push(format!("{scene} / {chart_label}"));
         med.push(t["median_ms"].as_f64().unwrap_or(0.0));
     }
     // share of the time per stage
