@@ -7,7 +7,7 @@ use super::quality::{self, Eval, Jaws, Physics, Predicted};
 use super::segments::{self, Pair, Segment};
 use crate::vision::camera::Camera;
 use crate::vision::model::{self, ModelTimings, ObjectModel};
-use crate::vision::region;
+use crate::vision::{discover, region};
 use nalgebra::{Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
 use opencv::core::Mat;
 use opencv::prelude::*;
@@ -441,6 +441,24 @@ pub fn plan(
     })
 }
 
+/// Direction in the image from the object towards its cast shadow, when the light is calibrated.
+fn shadow_dir(cam: &Camera, light: [f64; 3], m: &ObjectModel) -> Option<[f64; 2]> {
+    if light[2] <= 0.0 {
+        return None;
+    }
+    let p = cam.pixel_to_table(m.centroid_px[0], m.centroid_px[1], 0.0)?;
+    let d = [p.x - light[0], p.y - light[1]];
+    let l = d[0].hypot(d[1]);
+    if l < 1e-6 {
+        return None;
+    }
+    let q = Point3::new(p.x + 0.01 * d[0] / l, p.y + 0.01 * d[1] / l, 0.0);
+    let (u0, v0) = cam.table_to_pixel(&Point3::new(p.x, p.y, 0.0))?;
+    let (u1, v1) = cam.table_to_pixel(&q)?;
+    let n = (u1 - u0).hypot(v1 - v0);
+    (n > 1e-9).then(|| [(u1 - u0) / n, (v1 - v0) / n])
+}
+
 /// The improved method's object regions (`vision::region`): the thesis contour of every object
 /// is replaced by its region against the table, the cast shadow removed.
 fn refine_regions(
@@ -452,23 +470,8 @@ fn refine_regions(
     let light = cfg.light_pos_m;
     let mut pol = Vec::with_capacity(models.len());
     for m in models.iter_mut() {
-        let shadow_dir_px = (light[2] > 0.0)
-            .then(|| {
-                let p = cam.pixel_to_table(m.centroid_px[0], m.centroid_px[1], 0.0)?;
-                let d = [p.x - light[0], p.y - light[1]];
-                let l = d[0].hypot(d[1]);
-                if l < 1e-6 {
-                    return None;
-                }
-                let q = Point3::new(p.x + 0.01 * d[0] / l, p.y + 0.01 * d[1] / l, 0.0);
-                let (u0, v0) = cam.table_to_pixel(&Point3::new(p.x, p.y, 0.0))?;
-                let (u1, v1) = cam.table_to_pixel(&q)?;
-                let n = (u1 - u0).hypot(v1 - v0);
-                (n > 1e-9).then(|| [(u1 - u0) / n, (v1 - v0) / n])
-            })
-            .flatten();
         let rp = region::RegionParams {
-            shadow_dir_px,
+            shadow_dir_px: shadow_dir(cam, light, m),
             ..Default::default()
         };
         match region::object_region(gray, m, &rp)? {
@@ -509,6 +512,27 @@ fn refine_regions(
     models.retain(|_| *it.next().unwrap_or(&true));
     let mut it = keep.iter();
     pol.retain(|_| *it.next().unwrap_or(&true));
+    // objects the threshold missed whole
+    for mut m in discover::unmodelled_objects(gray, models, cfg, &Default::default())? {
+        let rp = region::RegionParams {
+            shadow_dir_px: shadow_dir(cam, light, &m),
+            ..Default::default()
+        };
+        let area = m.area_px;
+        match region::object_region(gray, &m, &rp)? {
+            Some(r) => {
+                let polarity = r.polarity;
+                let mut refined = m.clone();
+                region::apply(&mut refined, r.contour)?;
+                if refined.area_px >= 0.6 * area {
+                    m = refined;
+                }
+                pol.push(Some(polarity));
+            }
+            None => pol.push(None),
+        }
+        models.push(m);
+    }
     Ok(pol)
 }
 

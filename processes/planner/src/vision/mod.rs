@@ -2,6 +2,7 @@
 
 pub mod binarize;
 pub mod camera;
+pub mod discover;
 #[cfg(test)]
 mod equivalence;
 pub mod hough;

@@ -1,0 +1,317 @@
+//! Objects the thesis threshold never found (improved method). The adaptive mean threshold marks
+//! only the darker side of sharp edges, so a bright or low-contrast object on a light table (a
+//! striped highlighter, a pale remote control) can be missed whole. The planner then neither
+//! grasps it nor keeps the fingers off it.
+//!
+//! Here the empty table is modelled over the whole image: its brightness, smoothed 5×5, is a
+//! quadratic in the pixel coordinates (illumination fall-off and vignetting are smooth). The fit is
+//! robust (iterated with a 2.5σ cut), so objects are its outliers. Pixels that differ from it by
+//! more than the texture allows, outside the objects already modelled, are objects too. A dark
+//! component right beside a modelled object is taken for its cast shadow and dropped.
+
+use super::model::{self, ObjectModel};
+use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
+use opencv::imgproc;
+use opencv::prelude::*;
+use rt_config::GraspConfig;
+
+/// Tuning of the whole-image table model.
+#[derive(Debug, Clone, Copy)]
+pub struct DiscoverParams {
+    /// An object pixel differs from the table by at least this share of its brightness …
+    pub min_contrast: f64,
+    /// … and by this many robust σ of the smoothed table texture.
+    pub sigma_k: f64,
+    /// Known objects are grown by this much before the rest is searched (pixels).
+    pub known_margin_px: i32,
+    /// A discovered object has at least this area (square pixels; and the config minimum).
+    pub min_area_px: f64,
+    /// Every n-th pixel samples the table fit.
+    pub sample_step: usize,
+}
+
+impl Default for DiscoverParams {
+    fn default() -> Self {
+        Self {
+            min_contrast: 0.05,
+            sigma_k: 3.0,
+            known_margin_px: 6,
+            min_area_px: 400.0,
+            sample_step: 13,
+        }
+    }
+}
+
+/// The table's brightness: a quadratic in normalised pixel coordinates and the robust σ of the
+/// smoothed image around it.
+#[derive(Debug, Clone, Copy)]
+pub struct TableSurface {
+    coef: [f64; 6],
+    w: f64,
+    h: f64,
+    pub sigma: f64,
+}
+
+impl TableSurface {
+    fn basis(&self, c: f64, r: f64) -> [f64; 6] {
+        let (x, y) = (c / self.w, r / self.h);
+        [1.0, x, y, x * x, x * y, y * y]
+    }
+
+    /// Modelled table brightness at pixel (c, r).
+    pub fn at(&self, c: f64, r: f64) -> f64 {
+        let b = self.basis(c, r);
+        (0..6).map(|k| self.coef[k] * b[k]).sum()
+    }
+}
+
+fn solve6(samples: &[(f64, f64, f64)], surf: &TableSurface) -> Option<[f64; 6]> {
+    let mut m = [[0.0f64; 6]; 6];
+    let mut rhs = [0.0f64; 6];
+    for &(c, r, v) in samples {
+        let f = surf.basis(c, r);
+        for i in 0..6 {
+            rhs[i] += f[i] * v;
+            for j in i..6 {
+                m[i][j] += f[i] * f[j];
+            }
+        }
+    }
+    let m = nalgebra::Matrix6::from_fn(|i, j| if i <= j { m[i][j] } else { m[j][i] });
+    let s = m.cholesky()?.solve(&nalgebra::Vector6::from(rhs));
+    Some([s[0], s[1], s[2], s[3], s[4], s[5]])
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let k = v.len() / 2;
+    *v.select_nth_unstable_by(k, f64::total_cmp).1
+}
+
+/// Fits the table surface to the smoothed image `s`, leaving out pixels set in `exclude`.
+pub fn fit_table(s: &Mat, exclude: &Mat, step: usize) -> opencv::Result<Option<TableSurface>> {
+    let (w, h) = (s.cols(), s.rows());
+    let sd = s.data_bytes()?;
+    let ed = exclude.data_bytes()?;
+    let mut samples: Vec<(f64, f64, f64)> = Vec::with_capacity(sd.len() / step + 1);
+    for i in (0..sd.len()).step_by(step.max(1)) {
+        if ed[i] == 0 {
+            let (r, c) = (i as i32 / w, i as i32 % w);
+            samples.push((c as f64, r as f64, sd[i] as f64));
+        }
+    }
+    if samples.len() < 100 {
+        return Ok(None);
+    }
+    let mut surf = TableSurface {
+        coef: [0.0; 6],
+        w: w as f64,
+        h: h as f64,
+        sigma: 0.0,
+    };
+    // start flat at the median: the objects may be a large minority of the samples
+    surf.coef[0] = median(&mut samples.iter().map(|q| q.2).collect::<Vec<_>>());
+    let mut kept = samples.clone();
+    for _ in 0..5 {
+        let mut res: Vec<f64> = kept
+            .iter()
+            .map(|&(c, r, v)| (v - surf.at(c, r)).abs())
+            .collect();
+        surf.sigma = 1.4826 * median(&mut res).max(0.3);
+        let cut = 2.5 * surf.sigma;
+        kept = samples
+            .iter()
+            .copied()
+            .filter(|&(c, r, v)| (v - surf.at(c, r)).abs() <= cut)
+            .collect();
+        if kept.len() < 100 {
+            return Ok(None);
+        }
+        match solve6(&kept, &surf) {
+            Some(c) => surf.coef = c,
+            None => return Ok(None),
+        }
+    }
+    let _ = h;
+    Ok(Some(surf))
+}
+
+/// Objects in `gray` that none of `known` covers, as object models (larger first).
+pub fn unmodelled_objects(
+    gray: &Mat,
+    known: &[ObjectModel],
+    cfg: &GraspConfig,
+    p: &DiscoverParams,
+) -> opencv::Result<Vec<ObjectModel>> {
+    let (w, h) = (gray.cols(), gray.rows());
+    let mut smooth = Mat::default();
+    imgproc::blur(
+        gray,
+        &mut smooth,
+        Size::new(5, 5),
+        Point::new(-1, -1),
+        core::BORDER_REPLICATE,
+    )?;
+    // the known objects, filled and grown
+    let mut known_mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    if !known.is_empty() {
+        let polys: Vector<Vector<Point>> = known
+            .iter()
+            .map(|m| Vector::<Point>::from_slice(&m.contour))
+            .collect();
+        imgproc::fill_poly(
+            &mut known_mask,
+            &polys,
+            Scalar::all(255.0),
+            imgproc::LINE_8,
+            0,
+            Point::new(0, 0),
+        )?;
+        let k = 2 * p.known_margin_px + 1;
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            Size::new(k, k),
+            Point::new(-1, -1),
+        )?;
+        let mut grown = Mat::default();
+        imgproc::dilate(
+            &known_mask,
+            &mut grown,
+            &kernel,
+            Point::new(-1, -1),
+            1,
+            core::BORDER_CONSTANT,
+            imgproc::morphology_default_border_value()?,
+        )?;
+        known_mask = grown;
+    }
+    let Some(surf) = fit_table(&smooth, &known_mask, p.sample_step)? else {
+        return Ok(Vec::new());
+    };
+    // deviating pixels outside the known objects; each remembers its sign
+    let mut bright = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    let mut any = bright.clone();
+    {
+        let sd = smooth.data_bytes()?;
+        let kd = known_mask.data_bytes()?;
+        let bd = bright.data_bytes_mut()?;
+        let ad = any.data_bytes_mut()?;
+        for r in 0..h {
+            for c in 0..w {
+                let i = (r * w + c) as usize;
+                if kd[i] != 0 {
+                    continue;
+                }
+                let t = surf.at(c as f64, r as f64);
+                let thr = (p.sigma_k * surf.sigma).max(p.min_contrast * t.max(1.0));
+                let v = sd[i] as f64;
+                if v > t + thr {
+                    bd[i] = 255;
+                    ad[i] = 255;
+                } else if v < t - thr {
+                    ad[i] = 255;
+                }
+            }
+        }
+    }
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(3, 3), Point::new(-1, -1))?;
+    let mut opened = Mat::default();
+    imgproc::morphology_ex(
+        &any,
+        &mut opened,
+        imgproc::MORPH_OPEN,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(9, 9), Point::new(-1, -1))?;
+    let mut closed = Mat::default();
+    imgproc::morphology_ex(
+        &opened,
+        &mut closed,
+        imgproc::MORPH_CLOSE,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    let mut contours: Vector<Vector<Point>> = Vector::new();
+    imgproc::find_contours(
+        &closed,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(0, 0),
+    )?;
+    let area_cfg = GraspConfig {
+        min_object_area_px: cfg.min_object_area_px.max(p.min_area_px),
+        ..cfg.clone()
+    };
+    let found = model::objects_from_contours(&contours, w, h, &area_cfg)?;
+    // a mostly dark component next to a known object is its shadow
+    let touch = {
+        let k = 2 * (p.known_margin_px + 3) + 1;
+        let kernel = imgproc::get_structuring_element(
+            imgproc::MORPH_RECT,
+            Size::new(k, k),
+            Point::new(-1, -1),
+        )?;
+        let mut t = Mat::default();
+        imgproc::dilate(
+            &known_mask,
+            &mut t,
+            &kernel,
+            Point::new(-1, -1),
+            1,
+            core::BORDER_CONSTANT,
+            imgproc::morphology_default_border_value()?,
+        )?;
+        t
+    };
+    let mut out = Vec::new();
+    for m in found {
+        let (mut n, mut nb, mut near) = (0usize, 0usize, false);
+        let mut single = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+        imgproc::fill_poly(
+            &mut single,
+            &Vector::<Vector<Point>>::from_iter([Vector::<Point>::from_slice(&m.contour)]),
+            Scalar::all(255.0),
+            imgproc::LINE_8,
+            0,
+            Point::new(0, 0),
+        )?;
+        let b = m.bbox;
+        for r in b.y..b.y + b.height {
+            let srow = single.at_row::<u8>(r)?;
+            let brow = bright.at_row::<u8>(r)?;
+            let arow = any.at_row::<u8>(r)?;
+            let trow = touch.at_row::<u8>(r)?;
+            for c in b.x..b.x + b.width {
+                let c = c as usize;
+                if srow[c] == 0 {
+                    continue;
+                }
+                near |= trow[c] != 0;
+                if arow[c] != 0 {
+                    n += 1;
+                    if brow[c] != 0 {
+                        nb += 1;
+                    }
+                }
+            }
+        }
+        let mostly_dark = (nb as f64) < 0.3 * n as f64;
+        if near && mostly_dark {
+            continue;
+        }
+        out.push(m);
+    }
+    Ok(out)
+}
