@@ -6,7 +6,7 @@
 //!
 //! The best grasp: the `oracle_candidates` highest-margin feasible grasps that are at least
 //! 3° / 3 mm apart get the robust check (§5.2); the one with the highest `p_success` wins (ties:
-//! the higher margin).
+//! the higher margin). Grasps of equal margin are ranked by the grip force they have to spare.
 
 use std::collections::BTreeMap;
 
@@ -20,6 +20,9 @@ use super::{Grasp, JudgeObject, JudgeParams, Outcome, check_nominal, geom};
 pub struct Feasible {
     pub grasp: Grasp,
     pub margin: f64,
+    /// Grip force beyond the soft-finger requirement (N): orders grasps of equal margin.
+    #[serde(default)]
+    pub force_margin_n: f64,
 }
 
 /// The sweep's result.
@@ -105,17 +108,33 @@ pub fn sweep(p: &JudgeParams, objects: &[JudgeObject], target: usize) -> Sweep {
                 feasible.push(Feasible {
                     grasp: g,
                     margin: v.margins.score,
+                    force_margin_n: v.margins.force_margin_n.unwrap_or(0.0),
                 });
             }
         }
     }
-    feasible.sort_by(|a, b| b.margin.total_cmp(&a.margin));
+    // the score is the smallest normalised margin, so many grasps (nearly) tie (e.g. every grasp
+    // across a box that nearly fills the jaws has the same opening margin): of the grasps within
+    // `MARGIN_BAND` of the best, the one held with the most force to spare (nearest the centre of
+    // mass) comes first
+    let best = feasible
+        .iter()
+        .map(|f| f.margin)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let top = |f: &Feasible| f.margin >= best - MARGIN_BAND;
+    feasible.sort_by(|a, b| match (top(a), top(b)) {
+        (true, true) => b.force_margin_n.total_cmp(&a.force_margin_n),
+        (ta, tb) => tb.cmp(&ta).then(b.margin.total_cmp(&a.margin)),
+    });
     Sweep {
         feasible,
         checked,
         outcomes,
     }
 }
+
+/// Margins (normalised score) this close to the best count as equally good.
+const MARGIN_BAND: f64 = 0.02;
 
 fn yaw_distance(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::PI);
@@ -323,6 +342,32 @@ mod tests {
         assert!(r.grasp.is_none());
         assert_eq!(r.p_success, 0.0);
         assert!(r.sweep_outcomes.contains_key("TOO_WIDE"));
+    }
+
+    #[test]
+    fn among_grasps_of_equal_margin_the_one_nearest_the_centre_of_mass_is_checked() {
+        // a heavy brick that nearly fills the jaws: every grasp across it has the same (opening)
+        // margin, but only those near its centre of mass keep their grip force to spare
+        let p = JudgeParams::default();
+        let brick = obj(
+            "coffee",
+            vec![[-0.065, -0.031], [0.065, -0.031], [0.065, 0.031], [-0.065, 0.031]],
+            0.085,
+            0.25,
+            [0.0, 0.0],
+        );
+        let sw = sweep(&p, std::slice::from_ref(&brick), 0);
+        let top = sw.feasible[0];
+        let ties = sw
+            .feasible
+            .iter()
+            .filter(|f| (f.margin - top.margin).abs() < 1e-6)
+            .count();
+        assert!(ties > 20, "the margins tie: {ties}");
+        let r = oracle(&p, &[brick], 0, 200, 7);
+        let g = r.grasp.expect("a grasp");
+        assert!(g.x_m.hypot(g.y_m) < 0.01, "{g:?}");
+        assert!(r.p_success > 0.8, "{r:?}");
     }
 
     #[test]
