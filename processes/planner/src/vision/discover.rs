@@ -28,6 +28,8 @@ pub struct DiscoverParams {
     pub min_area_px: f64,
     /// Every n-th pixel samples the table fit.
     pub sample_step: usize,
+    /// Box filter before the comparison (pixels), against the grain of the table.
+    pub blur_px: i32,
 }
 
 impl Default for DiscoverParams {
@@ -38,6 +40,7 @@ impl Default for DiscoverParams {
             known_margin_px: 6,
             min_area_px: 400.0,
             sample_step: 13,
+            blur_px: 5,
         }
     }
 }
@@ -138,7 +141,7 @@ pub fn fit_table(s: &Mat, exclude: &Mat, step: usize) -> opencv::Result<Option<T
     Ok(Some(surf))
 }
 
-/// Objects in `gray` that none of `known` covers, as object models (larger first).
+/// Objects in `gray` that none of `known` covers (larger first).
 pub fn unmodelled_objects(
     gray: &Mat,
     known: &[ObjectModel],
@@ -150,7 +153,7 @@ pub fn unmodelled_objects(
     imgproc::blur(
         gray,
         &mut smooth,
-        Size::new(5, 5),
+        Size::new(p.blur_px, p.blur_px),
         Point::new(-1, -1),
         core::BORDER_REPLICATE,
     )?;
@@ -314,4 +317,146 @@ pub fn unmodelled_objects(
         out.push(m);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 320 × 240 table: brightness falling off towards the corners (vignetting), a wood-like
+    /// grain of ±3 grey levels, and rectangles [x0, x1) × [y0, y1) of the given grey.
+    /// `[x0, y0, x1, y1)` in pixels and the grey level.
+    type GreyRect = ((i32, i32, i32, i32), f64);
+
+    fn table(rects: &[GreyRect]) -> Mat {
+        let (w, h) = (320, 240);
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        for r in 0..h {
+            for c in 0..w {
+                let (x, y) = (c as f64 / w as f64 - 0.5, r as f64 / h as f64 - 0.5);
+                let grain = 3.0 * ((r as f64 * 0.9 + 4.0 * (c as f64 * 0.05).sin()).sin());
+                let mut v = 160.0 * (1.0 - 0.5 * (x * x + y * y)) + grain;
+                for &((x0, y0, x1, y1), g) in rects {
+                    if c >= x0 && c < x1 && r >= y0 && r < y1 {
+                        v = g + 0.3 * grain;
+                    }
+                }
+                *m.at_2d_mut::<u8>(r, c).unwrap() = v.round().clamp(0.0, 255.0) as u8;
+            }
+        }
+        m
+    }
+
+    fn model_of_rect(x0: i32, y0: i32, x1: i32, y1: i32) -> ObjectModel {
+        let mut c: Vec<Point> = Vec::new();
+        c.extend((x0..x1).map(|x| Point::new(x, y0)));
+        c.extend((y0..y1).map(|y| Point::new(x1 - 1, y)));
+        c.extend((x0..x1).rev().map(|x| Point::new(x, y1 - 1)));
+        c.extend((y0..y1).rev().map(|y| Point::new(x0, y)));
+        let cv: Vector<Vector<Point>> = Vector::from_iter([Vector::from_slice(&c)]);
+        let cfg = GraspConfig::default();
+        model::objects_from_contours(&cv, 320, 240, &cfg)
+            .unwrap()
+            .remove(0)
+    }
+
+    #[test]
+    fn the_table_surface_fits_the_empty_table_to_its_texture() {
+        let img = table(&[]);
+        let none =
+            Mat::new_rows_cols_with_default(240, 320, core::CV_8UC1, Scalar::all(0.0)).unwrap();
+        let mut s = Mat::default();
+        imgproc::blur(
+            &img,
+            &mut s,
+            Size::new(5, 5),
+            Point::new(-1, -1),
+            core::BORDER_REPLICATE,
+        )
+        .unwrap();
+        let t = fit_table(&s, &none, 7).unwrap().expect("a fit");
+        assert!(t.sigma < 3.0, "σ {}", t.sigma);
+        for (c, r) in [(160.0, 120.0), (5.0, 5.0), (310.0, 230.0)] {
+            let x: f64 = c / 320.0 - 0.5;
+            let y: f64 = r / 240.0 - 0.5;
+            let truth = 160.0 * (1.0 - 0.5 * (x * x + y * y));
+            assert!(
+                (t.at(c, r) - truth).abs() < 2.5,
+                "({c}, {r}): {} vs {truth}",
+                t.at(c, r)
+            );
+        }
+        assert!(
+            unmodelled_objects(
+                &img,
+                &[],
+                &GraspConfig::default(),
+                &DiscoverParams::default()
+            )
+            .unwrap()
+            .is_empty(),
+            "the grain alone is no object"
+        );
+    }
+
+    #[test]
+    fn a_faint_object_nobody_modelled_is_found_and_a_modelled_one_is_not() {
+        // 12 % brighter than the table: a pale object
+        let img = table(&[((200, 60, 260, 90), 175.0), ((60, 140, 130, 170), 70.0)]);
+        let cfg = GraspConfig::default();
+        let p = DiscoverParams::default();
+        let found = unmodelled_objects(&img, &[], &cfg, &p).unwrap();
+        assert_eq!(
+            found.len(),
+            2,
+            "{:?}",
+            found.iter().map(|m| m.bbox).collect::<Vec<_>>()
+        );
+        let pale = found
+            .iter()
+            .find(|m| m.centroid_px[0] > 160.0)
+            .expect("the pale object");
+        assert!(
+            (pale.centroid_px[0] - 229.5).abs() < 2.0 && (pale.centroid_px[1] - 74.5).abs() < 2.0
+        );
+        assert!(
+            (pale.area_px - 1800.0).abs() < 300.0,
+            "area {}",
+            pale.area_px
+        );
+        // once the dark one is modelled, only the pale one is new
+        let known = [model_of_rect(60, 140, 130, 170)];
+        let found = unmodelled_objects(&img, &known, &cfg, &p).unwrap();
+        assert_eq!(found.len(), 1);
+        assert!(found[0].centroid_px[0] > 160.0);
+    }
+
+    #[test]
+    fn a_dark_region_beside_a_modelled_object_is_its_shadow() {
+        // an object (modelled) and a darker band right beside it: its cast shadow
+        let img = table(&[((100, 80, 160, 120), 200.0), ((160, 84, 180, 124), 120.0)]);
+        let known = [model_of_rect(100, 80, 160, 120)];
+        let found = unmodelled_objects(
+            &img,
+            &known,
+            &GraspConfig::default(),
+            &DiscoverParams::default(),
+        )
+        .unwrap();
+        assert!(
+            found.is_empty(),
+            "{:?}",
+            found.iter().map(|m| m.bbox).collect::<Vec<_>>()
+        );
+        // the same dark band away from every object is an object
+        let img = table(&[((100, 80, 160, 120), 200.0), ((220, 150, 240, 190), 120.0)]);
+        let found = unmodelled_objects(
+            &img,
+            &known,
+            &GraspConfig::default(),
+            &DiscoverParams::default(),
+        )
+        .unwrap();
+        assert_eq!(found.len(), 1);
+    }
 }
