@@ -153,11 +153,18 @@ pub fn triangulate_height(c1: P2, cam1: &Camera, c2: P2, cam2: &Camera) -> Optio
 /// projected onto the plane z = h, overlap best (IoU on a table grid). Table-level features
 /// (shadows) match at h = 0, the object's top at its true height; the top dominates the
 /// silhouette. Coarse scan 0–0.15 m in 5 mm steps, then 1 mm steps around the best.
+///
+/// With `prism` the silhouette holds the walls too (a dark object: its walls are as dark as its
+/// top), and what is compared at each h is the prism footprint of each view (`footprint`: the
+/// silhouette projected at h ∩ projected at the table). The walls differ between the views, the
+/// footprint does not; compared raw, the walls keep the overlap high down to the table and the
+/// height comes out low (a 55 mm stapler at 10–30 mm).
 pub fn stereo_height(
     o1: &ObjectModel,
     cam1: &Camera,
     o2: &ObjectModel,
     cam2: &Camera,
+    prism: bool,
 ) -> opencv::Result<Option<f64>> {
     let s1 = simplified_contour(o1, 0.5)?;
     let s2 = simplified_contour(o2, 0.5)?;
@@ -200,7 +207,15 @@ pub fn stereo_height(
         Ok(m)
     };
     let iou = |h: f64| -> opencv::Result<Option<f64>> {
-        let (Some(a1), Some(a2)) = (project(&s1, cam1, h), project(&s2, cam2, h)) else {
+        let (a1, a2) = if prism {
+            (
+                footprint(o1, cam1, h, false)?,
+                footprint(o2, cam2, h, false)?,
+            )
+        } else {
+            (project(&s1, cam1, h), project(&s2, cam2, h))
+        };
+        let (Some(a1), Some(a2)) = (a1, a2) else {
             return Ok(None);
         };
         let (m1, m2) = (fill(&a1)?, fill(&a2)?);
@@ -222,10 +237,15 @@ pub fn stereo_height(
             curve.push((h, v));
         }
     }
+    let plateau = if prism {
+        PLATEAU_IOU_PRISM
+    } else {
+        PLATEAU_IOU
+    };
     let top = |c: &[(f64, f64)]| -> Option<f64> {
         let best = c.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
         c.iter()
-            .filter(|p| p.1 >= best - PLATEAU_IOU)
+            .filter(|p| p.1 >= best - plateau)
             .map(|p| p.0)
             .max_by(f64::total_cmp)
     };
@@ -243,16 +263,20 @@ pub fn stereo_height(
     Ok(top(&curve))
 }
 
-/// Overlap (IoU) below the best that still counts as the plateau of the stereo height scan.
+/// Overlap (IoU) below the best that still counts as the plateau of the stereo height scan …
 const PLATEAU_IOU: f64 = 0.006;
+/// … and of the scan of the two prism footprints (rasterised intersections, noisier).
+const PLATEAU_IOU_PRISM: f64 = 0.012;
 
 /// For every object of frame 1, the height from its match in frame 2 (nearest centroid on the
-/// table plane, within 3 cm).
+/// table plane, within 3 cm); `prism[i]`: object i's silhouette holds its walls
+/// ([`stereo_height`]).
 pub fn stereo_heights(
     objs1: &[ObjectModel],
     cam1: &Camera,
     objs2: &[ObjectModel],
     cam2: &Camera,
+    prism: &[bool],
 ) -> opencv::Result<Vec<Option<f64>>> {
     let on_table = |o: &ObjectModel, cam: &Camera| {
         cam.pixel_to_table(o.centroid_px[0], o.centroid_px[1], 0.0)
@@ -261,7 +285,8 @@ pub fn stereo_heights(
     let t2: Vec<Option<P2>> = objs2.iter().map(|o| on_table(o, cam2)).collect();
     objs1
         .iter()
-        .map(|o| {
+        .enumerate()
+        .map(|(i, o)| {
             let Some(p1) = on_table(o, cam1) else {
                 return Ok(None);
             };
@@ -276,7 +301,13 @@ pub fn stereo_heights(
             if dmin > 0.03 {
                 return Ok(None);
             }
-            stereo_height(o, cam1, &objs2[j], cam2)
+            stereo_height(
+                o,
+                cam1,
+                &objs2[j],
+                cam2,
+                prism.get(i).copied().unwrap_or(false),
+            )
         })
         .collect()
 }

@@ -241,7 +241,12 @@ pub fn plan(
                 let mut mt2 = ModelTimings::default();
                 let mut m2 = model::model_objects(f2.gray, cfg, &mut mt2)?;
                 refine_regions(f2.gray, f2.camera, cfg, &mut m2)?;
-                footprint::stereo_heights(&models, cam, &m2, f2.camera)?
+                // a bright object's region is its top alone; any other silhouette holds walls
+                let prism: Vec<bool> = polarity
+                    .iter()
+                    .map(|p| *p != Some(region::Polarity::Bright))
+                    .collect();
+                footprint::stereo_heights(&models, cam, &m2, f2.camera, &prism)?
             }
             None => vec![None; models.len()],
         };

@@ -206,6 +206,45 @@ fn stereo_height_fixes_border_parallax() {
 }
 
 #[test]
+fn a_tall_dark_prism_beside_its_shadow_gets_its_height() {
+    // 6 cm tall and dark, walls as dark as its top, off the optical axis: its silhouette is the
+    // top plus a wide band of wall in both views
+    // and its cast shadow beside it on the table, as dark as it
+    let blk = box_prism(-0.12, 0.09, 0.5, 0.12, 0.04, 0.06, 40.0);
+    let shadow = box_prism(
+        -0.12 - 0.025 * 0.5f64.sin(),
+        0.09 + 0.025 * 0.5f64.cos(),
+        0.5,
+        0.12,
+        0.03,
+        0.0005,
+        40.0,
+    );
+    let scene = [shadow, blk];
+    let cam1 = camera_at(0.0, 0.0);
+    let cam2 = camera_at(-0.05, 0.0);
+    let img1 = synthetic::render(&cam1, &scene, 185.0, 3.0, 3).unwrap();
+    let img2 = synthetic::render(&cam2, &scene, 185.0, 3.0, 4).unwrap();
+    let st = plan(
+        &params(),
+        Method::Improved,
+        Frame {
+            gray: &img1,
+            camera: &cam1,
+        },
+        Some(Frame {
+            gray: &img2,
+            camera: &cam2,
+        }),
+    )
+    .unwrap();
+    let o = &st.objects[0];
+    assert_eq!(o.height_source, "stereo");
+    let h = o.height_m.unwrap();
+    assert!((h - 0.06).abs() < 0.006, "height {h}");
+}
+
+#[test]
 fn plans_are_deterministic() {
     let scene = [
         box_prism(0.0, 0.0, 0.4, 0.08, 0.025, 0.02, 35.0),
