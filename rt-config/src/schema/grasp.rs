@@ -81,8 +81,13 @@ pub struct GraspConfig {
     pub sigma_position_m: f64,
     /// Improved method: 1σ yaw error the grasp should survive (radians).
     pub sigma_yaw_rad: f64,
-    /// Improved method: the mass assumed for an unknown object in the torsion check (kg).
+    /// Improved method: the mass assumed for an unknown object in the torsion check (kg); with
+    /// a density below, the most it assumes.
     pub conservative_mass_kg: f64,
+    /// Improved method: density assumed for an object of known footprint and height (kg/m³):
+    /// its mass is taken as footprint area × height × this, at most `conservative_mass_kg`.
+    /// 0 = always `conservative_mass_kg`.
+    pub conservative_density_kg_m3: f64,
     /// Improved method: how far the true centre of mass may be from the silhouette centroid (m).
     pub com_uncertainty_m: f64,
     /// Improved method: object height assumed when no second frame gives one (metres, 0 = none).
@@ -112,6 +117,7 @@ impl Default for GraspConfig {
             sigma_position_m: 0.002,
             sigma_yaw_rad: 2.0_f64.to_radians(),
             conservative_mass_kg: 0.15,
+            conservative_density_kg_m3: 0.0,
             com_uncertainty_m: 0.005,
             prior_height_m: 0.0,
             stereo_baseline_m: 0.05,
@@ -153,6 +159,12 @@ impl GraspConfig {
         c.range("sigma_position_m", self.sigma_position_m, 0.0, 0.02);
         c.range("sigma_yaw_rad", self.sigma_yaw_rad, 0.0, 0.2);
         c.range_open_low("conservative_mass_kg", self.conservative_mass_kg, 0.0, 5.0);
+        c.range(
+            "conservative_density_kg_m3",
+            self.conservative_density_kg_m3,
+            0.0,
+            25_000.0,
+        );
         c.range("com_uncertainty_m", self.com_uncertainty_m, 0.0, 0.05);
         c.range("prior_height_m", self.prior_height_m, 0.0, 0.3);
         c.range_open_low("stereo_baseline_m", self.stereo_baseline_m, 0.0, 0.3);

@@ -94,6 +94,10 @@ pub struct Score {
     /// Share of the ±σ perturbed copies that still hold.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub robust_pass: Option<f64>,
+    /// Share of the friction, contact and centre-of-mass cases in which the grip also holds the
+    /// torque (see `torsion_hold_share`); the ranking multiplies it with `robust_pass`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torsion_hold: Option<f64>,
     /// Share of the samples between the two edges that are inside the object.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub interior_frac: Option<f64>,
@@ -614,6 +618,7 @@ fn pair_candidate(
             predicted: None,
             eval: None,
             robust_pass: None,
+            torsion_hold: None,
             interior_frac: None,
             centroid_offset_m: None,
         },
@@ -729,8 +734,9 @@ fn improved_candidates(
         others,
         in_view: &in_view,
     };
+    let mass_kg = assumed_mass(cfg, poly, height);
     let phys = Physics {
-        mass_kg: cfg.conservative_mass_kg,
+        mass_kg,
         mu: jaws.friction_mu,
         com_uncertainty_m: cfg.com_uncertainty_m,
     };
@@ -756,6 +762,7 @@ fn improved_candidates(
                 }
             }
             let mut robust = None;
+            let mut torsion = None;
             let total = if e.outcome == Predicted::Success {
                 let a = geom::unit(r.yaw);
                 let b = [-a[1], a[0]];
@@ -788,7 +795,9 @@ fn improved_candidates(
                     .count();
                 let frac = ok as f64 / perturb.len() as f64;
                 robust = Some(frac);
-                1.0 + frac + 0.5 * e.torsion_margin.tanh()
+                let held = torsion_hold_share(&e, jaws, &phys);
+                torsion = Some(held);
+                1.0 + 2.0 * frac * held + 0.1 * e.torsion_margin.tanh()
             } else if e.outcome.is_physics_only() {
                 -1.0 + 0.5 * e.torsion_margin.tanh()
             } else {
@@ -820,6 +829,7 @@ fn improved_candidates(
                     predicted: Some(e.outcome),
                     eval: Some(e),
                     robust_pass: robust,
+                    torsion_hold: torsion,
                     interior_frac: r.interior,
                     centroid_offset_m: Some(geom::dist(centre, com)),
                 },
@@ -835,6 +845,47 @@ fn improved_candidates(
         )
     });
     (out, considered)
+}
+
+/// The mass the torsion checks assume: footprint area × height × the conservative density, at
+/// most the conservative mass (which is all there is without a height).
+fn assumed_mass(cfg: &GraspConfig, poly: &[P2], height: Option<f64>) -> f64 {
+    match height {
+        Some(h) if cfg.conservative_density_kg_m3 > 0.0 => {
+            (geom::signed_area(poly).abs() * h.max(0.0) * cfg.conservative_density_kg_m3)
+                .clamp(MIN_ASSUMED_MASS_KG, cfg.conservative_mass_kg)
+        }
+        _ => cfg.conservative_mass_kg,
+    }
+}
+
+/// Lightest mass assumed (a thin sheet's estimated height may be near zero).
+const MIN_ASSUMED_MASS_KG: f64 = 0.02;
+
+/// Share of the cases in which the grip holds the lift torque (soft-finger limit, grasp-judge.md
+/// §5.1 step 7): μ over the judge's range (0.25–0.5), the contact a line or, when the jaw is
+/// turned by more than the edge tolerance (about half the time under 2° of yaw error), a vertex
+/// of pad radius, and the centre of mass at the estimated distance from the contact line or one or
+/// two uncertainties further. A grasp far from the centroid of a heavy object holds in few of
+/// them; the additive torsion margin alone let the positioning-error share outweigh it.
+fn torsion_hold_share(e: &Eval, jaws: &Jaws, phys: &Physics) -> f64 {
+    let w = phys.mass_kg * 9.81;
+    let u = phys.com_uncertainty_m;
+    let d0 = (e.com_distance_m - u).max(0.0);
+    let mut held = 0.0;
+    let mut total = 0.0;
+    for mu in [0.25, 0.3125, 0.375, 0.4375, 0.5] {
+        for (r, weight) in [(e.r_eff_m, 0.55), (jaws.pad_radius_m, 0.45)] {
+            for d in [d0, (d0 - u).max(0.0), d0 + u, d0 + 2.0 * u] {
+                let n_req = w / (2.0 * mu) * (1.0 + (d / r.max(1e-4)).powi(2)).sqrt();
+                total += weight;
+                if n_req <= jaws.force_n {
+                    held += weight;
+                }
+            }
+        }
+    }
+    held / total
 }
 
 /// Antipodal contact pairs from the footprint's edge normals: from points spaced along the
@@ -940,5 +991,60 @@ pub fn gripper_pose(cam: &Camera, s: &Selected) -> GripperPose {
         position_m: [v.x, v.y, v.z],
         quaternion_xyzw: [q.i, q.j, q.k, q.w],
         t_base_tool: crate::vision::camera::CameraJson::matrix_of(&t),
+    }
+}
+
+#[cfg(test)]
+mod torsion_tests {
+    use super::*;
+
+    fn eval_at(com_distance_m: f64, r_eff_m: f64) -> Eval {
+        Eval {
+            outcome: Predicted::Success,
+            extent_m: 0.06,
+            opening_m: 0.069,
+            contact_length_m: 0.02,
+            r_eff_m,
+            antipodal_deg: 0.0,
+            com_distance_m,
+            n_required_n: 0.0,
+            torsion_margin: 1.0,
+            centre: [0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn a_heavy_object_held_far_from_its_centroid_holds_in_fewer_cases() {
+        let jaws = Jaws::default();
+        let heavy = Physics {
+            mass_kg: 0.3,
+            mu: 0.25,
+            com_uncertainty_m: 0.005,
+        };
+        let near = torsion_hold_share(&eval_at(0.005, 0.02), &jaws, &heavy);
+        let far = torsion_hold_share(&eval_at(0.045, 0.02), &jaws, &heavy);
+        assert!(near > far + 0.2, "near {near} far {far}");
+        // a light one holds wherever the contact is a line, and near the centre at a vertex too
+        let light = Physics {
+            mass_kg: 0.02,
+            ..heavy
+        };
+        assert!(torsion_hold_share(&eval_at(0.005, 0.02), &jaws, &light) > 0.99);
+        assert!(torsion_hold_share(&eval_at(0.045, 0.02), &jaws, &light) >= 0.55);
+    }
+
+    #[test]
+    fn the_assumed_mass_follows_the_volume_up_to_the_conservative_mass() {
+        let cfg = GraspConfig {
+            conservative_mass_kg: 0.3,
+            conservative_density_kg_m3: 2500.0,
+            ..GraspConfig::default()
+        };
+        let pen = geom::rect([0.0, 0.0], [1.0, 0.0], 0.07, 0.0055); // 140 × 11 mm
+        let m = assumed_mass(&cfg, &pen, Some(0.011));
+        assert!((m - 0.0423).abs() < 0.001, "{m}");
+        let brick = geom::rect([0.0, 0.0], [1.0, 0.0], 0.065, 0.031);
+        assert_eq!(assumed_mass(&cfg, &brick, Some(0.085)), 0.3);
+        assert_eq!(assumed_mass(&cfg, &pen, None), 0.3);
     }
 }
