@@ -450,6 +450,23 @@ pub fn plan(
     })
 }
 
+/// Below this solidity (area over convex-hull area) a region that swallowed another object's
+/// centroid is two objects, not one object's fragments.
+const MERGED_REGION_SOLIDITY: f64 = 0.8;
+/// … when both thesis contours already were at least this share of it (a fragment is smaller).
+const WHOLE_SHARE: f64 = 0.3;
+
+fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
+    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
+    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
+    let ha = opencv::imgproc::contour_area(&hull, false)?;
+    Ok(if ha > 0.0 {
+        opencv::imgproc::contour_area(c, false)? / ha
+    } else {
+        0.0
+    })
+}
+
 /// Direction in the image from the object towards its cast shadow, when the light is calibrated.
 fn shadow_dir(cam: &Camera, light: [f64; 3], m: &ObjectModel) -> Option<[f64; 2]> {
     if light[2] <= 0.0 {
@@ -477,6 +494,7 @@ fn refine_regions(
     models: &mut Vec<ObjectModel>,
 ) -> opencv::Result<Vec<Option<region::Polarity>>> {
     let light = cfg.light_pos_m;
+    let thesis = models.clone();
     let mut pol = Vec::with_capacity(models.len());
     for m in models.iter_mut() {
         let rp = region::RegionParams {
@@ -495,6 +513,7 @@ fn refine_regions(
     // largest of regions that contain each other's centroid
     let n = models.len();
     let mut keep = vec![true; n];
+    let mut revert = vec![false; n];
     let mut order: Vec<usize> = (0..n).collect();
     order.sort_by(|&a, &b| models[b].area_px.total_cmp(&models[a].area_px));
     for (k, &i) in order.iter().enumerate() {
@@ -513,8 +532,24 @@ fn refine_regions(
                 false,
             )? >= 0.0;
             if inside {
-                keep[j] = false;
+                let region_area = models[i].area_px;
+                let both_whole = thesis[i].area_px >= WHOLE_SHARE * region_area
+                    && thesis[j].area_px >= WHOLE_SHARE * region_area;
+                if !both_whole || solidity(&ci)? >= MERGED_REGION_SOLIDITY {
+                    keep[j] = false;
+                } else {
+                    // a region that holds two thesis objects and is not compact has grown over
+                    // two objects side by side: both keep their thesis contours
+                    revert[i] = true;
+                    revert[j] = true;
+                }
             }
+        }
+    }
+    for i in 0..n {
+        if revert[i] {
+            models[i] = thesis[i].clone();
+            pol[i] = None;
         }
     }
     let mut it = keep.iter();

@@ -245,6 +245,20 @@ fn a_tall_dark_prism_beside_its_shadow_gets_its_height() {
 }
 
 #[test]
+fn two_dark_objects_side_by_side_stay_two() {
+    // an L of two dark blocks 8 mm apart: each keeps its own outline
+    let a = box_prism(0.0, 0.0, 0.0, 0.10, 0.03, 0.02, 50.0);
+    let b = box_prism(0.073, 0.05, FRAC_PI_2, 0.07, 0.03, 0.02, 50.0);
+    let p = run(&[a, b], Method::Improved);
+    assert_eq!(
+        p.objects.len(),
+        2,
+        "{:?}",
+        p.objects.iter().map(|o| o.centroid_px).collect::<Vec<_>>()
+    );
+}
+
+#[test]
 fn plans_are_deterministic() {
     let scene = [
         box_prism(0.0, 0.0, 0.4, 0.08, 0.025, 0.02, 35.0),
