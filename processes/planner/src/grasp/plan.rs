@@ -782,7 +782,23 @@ fn improved_candidates(
     let mut out: Vec<Candidate> = raws
         .iter()
         .map(|r| {
-            let mut e = quality::evaluate(&scene, jaws, &phys, r.centre, r.yaw, None);
+            let mut jw = *jaws;
+            let mut e = quality::evaluate(&scene, &jw, &phys, r.centre, r.yaw, None);
+            // an estimated extent just over the limit may be the outline's error (a wall pixel,
+            // a hair of shadow): such a grasp is checked with the clearance cut by that error and
+            // ranks below every grasp that fits, above those predicted to pivot
+            let mut tight = false;
+            if e.outcome == Predicted::TooWide
+                && e.extent_m <= jaws.max_opening_m - jaws.clearance_m + WIDTH_TOLERANCE_M
+            {
+                jw.clearance_m = (jaws.clearance_m - WIDTH_TOLERANCE_M).max(0.0);
+                let relaxed = quality::evaluate(&scene, &jw, &phys, r.centre, r.yaw, None);
+                if relaxed.outcome == Predicted::Success {
+                    e = relaxed;
+                    tight = true;
+                }
+            }
+            let jaws = &jw;
             if e.outcome == Predicted::Success {
                 // open as wide as the neighbours allow: tolerates positioning error
                 let min_open = e.opening_m;
@@ -832,7 +848,12 @@ fn improved_candidates(
                 robust = Some(frac);
                 let held = torsion_hold_share(&e, jaws, &phys);
                 torsion = Some(held);
-                1.0 + 2.0 * frac * held + 0.1 * e.torsion_margin.tanh()
+                let fits = 1.0 + 2.0 * frac * held + 0.1 * e.torsion_margin.tanh();
+                if tight {
+                    TIGHT_BASE + 0.25 * (fits - 1.0)
+                } else {
+                    fits
+                }
             } else if e.outcome.is_physics_only() {
                 -1.0 + 0.5 * e.torsion_margin.tanh()
             } else {
@@ -881,6 +902,11 @@ fn improved_candidates(
     });
     (out, considered)
 }
+
+/// How much an estimated extent may exceed the jaws' limit and still be tried (m) …
+const WIDTH_TOLERANCE_M: f64 = 0.002;
+/// … ranked from here (below every grasp that fits, ≥ 1; above those that pivot, ≤ −0.5).
+const TIGHT_BASE: f64 = -0.45;
 
 /// The mass the torsion checks assume: footprint area × height × the conservative density, at
 /// most the conservative mass (which is all there is without a height).
