@@ -117,6 +117,108 @@ pub fn footprint(
     Ok(Some(ccw(poly)))
 }
 
+/// The footprint without the cast shadow its region holds: with a point light at `light` (table
+/// frame, z > 0) a prism of height `h` throws its shadow δ = (c − L)·h / (L_z − h) away from the
+/// light (c its centre), so the region is the footprint swept by δ, and the footprint is what
+/// stays in the region when moved by δ: F ∩ (F − δ). The camera (centre `eye`) cannot see the
+/// part of the shadow the prism hides from it, the table swept by its own δ_eye, so only the
+/// length by which δ outreaches δ_eye along δ is cut. Unchanged without a light or a height.
+pub fn without_cast_shadow(
+    poly: &[P2],
+    h: f64,
+    light: [f64; 3],
+    eye: [f64; 3],
+) -> opencv::Result<Vec<P2>> {
+    if light[2] <= h + 0.05 || eye[2] <= h + 0.05 || h < MIN_SHADOW_HEIGHT_M || poly.len() < 3 {
+        return Ok(poly.to_vec());
+    }
+    // on an intricate outline the sweep is not the shadow's alone (and a cut would eat lobes)
+    if geom::signed_area(poly).abs()
+        < MIN_SHADOW_SOLIDITY * geom::signed_area(&geom::convex_hull(poly)).abs()
+    {
+        return Ok(poly.to_vec());
+    }
+    let c = geom::centroid(poly);
+    let sweep = |from: [f64; 3]| {
+        let k = h / (from[2] - h);
+        [(c[0] - from[0]) * k, (c[1] - from[1]) * k]
+    };
+    let (dl, de) = (sweep(light), sweep(eye));
+    let len = geom::norm(dl);
+    if len < 1e-6 {
+        return Ok(poly.to_vec());
+    }
+    let u = geom::scale(dl, 1.0 / len);
+    let visible = len - geom::dot(de, u).max(0.0);
+    if visible < MIN_SHADOW_CUT_M {
+        return Ok(poly.to_vec());
+    }
+    let delta = geom::scale(u, visible);
+    let moved: Vec<P2> = poly.iter().map(|p| geom::sub(*p, delta)).collect();
+    let b = geom::bounds(poly);
+    let res = 0.0005;
+    let w = ((b[2] - b[0]) / res).ceil() as i32 + 5;
+    let hh = ((b[3] - b[1]) / res).ceil() as i32 + 5;
+    let to_grid = |p: &P2| {
+        Point::new(
+            ((p[0] - b[0]) / res).round() as i32 + 2,
+            ((p[1] - b[1]) / res).round() as i32 + 2,
+        )
+    };
+    let fill = |poly: &[P2]| -> opencv::Result<Mat> {
+        let mut m = Mat::new_rows_cols_with_default(hh, w, core::CV_8UC1, Scalar::all(0.0))?;
+        let pts: Vector<Vector<Point>> = Vector::from_iter([poly.iter().map(to_grid).collect()]);
+        imgproc::fill_poly(
+            &mut m,
+            &pts,
+            Scalar::all(255.0),
+            imgproc::LINE_8,
+            0,
+            Point::new(0, 0),
+        )?;
+        Ok(m)
+    };
+    let mut both = Mat::default();
+    core::bitwise_and(&fill(poly)?, &fill(&moved)?, &mut both, &core::no_array())?;
+    let mut cs: Vector<Vector<Point>> = Vector::new();
+    imgproc::find_contours(
+        &both,
+        &mut cs,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_SIMPLE,
+        Point::new(0, 0),
+    )?;
+    let mut best: Option<(f64, Vector<Point>)> = None;
+    for c in cs.iter() {
+        let a = imgproc::contour_area(&c, false)?;
+        if best.as_ref().is_none_or(|(ba, _)| a > *ba) {
+            best = Some((a, c));
+        }
+    }
+    let Some((area, c)) = best else {
+        return Ok(poly.to_vec());
+    };
+    // a shadow cut that leaves less than half is a wrong guess (the region held no shadow)
+    if area * res * res < 0.5 * geom::signed_area(poly).abs() {
+        return Ok(poly.to_vec());
+    }
+    let mut simple = Vector::<Point>::new();
+    imgproc::approx_poly_dp(&c, &mut simple, 0.8, true)?;
+    if simple.len() < 3 {
+        return Ok(poly.to_vec());
+    }
+    Ok(ccw(simple
+        .iter()
+        .map(|p| [b[0] + (p.x - 2) as f64 * res, b[1] + (p.y - 2) as f64 * res])
+        .collect()))
+}
+
+/// Below this height, or visible over less than this, a cast shadow is too thin to matter.
+const MIN_SHADOW_HEIGHT_M: f64 = 0.008;
+const MIN_SHADOW_CUT_M: f64 = 0.001;
+/// Only a compact footprint (area over convex-hull area) has its shadow cut.
+const MIN_SHADOW_SOLIDITY: f64 = 0.85;
+
 fn ccw(mut p: Vec<P2>) -> Vec<P2> {
     if geom::signed_area(&p) < 0.0 {
         p.reverse();
@@ -310,4 +412,71 @@ pub fn stereo_heights(
             )
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn area(p: &[P2]) -> f64 {
+        geom::signed_area(p).abs()
+    }
+
+    #[test]
+    fn the_convex_hull_of_an_l_is_its_bounding_pentagon() {
+        let l = vec![
+            [0.0, 0.0],
+            [2.0, 0.0],
+            [2.0, 1.0],
+            [1.0, 1.0],
+            [1.0, 2.0],
+            [0.0, 2.0],
+        ];
+        let h = geom::convex_hull(&l);
+        assert_eq!(h.len(), 5, "{h:?}");
+        assert!((area(&h) - 3.5).abs() < 1e-12);
+        assert!(geom::signed_area(&h) > 0.0, "counter-clockwise");
+        // an L is not compact: its shadow is never cut
+        let kept = without_cast_shadow(
+            &l.iter()
+                .map(|p| [p[0] * 0.03, p[1] * 0.03])
+                .collect::<Vec<_>>(),
+            0.05,
+            [-1.0, 0.0, 1.0],
+            [0.03, 0.03, 0.6],
+        )
+        .unwrap();
+        assert_eq!(kept.len(), 6);
+    }
+
+    #[test]
+    fn a_cast_shadow_swept_off_a_square_is_cut_and_a_hidden_one_is_not() {
+        // a 40 mm square, 50 mm tall, at (0.2, 0); light above the origin at 1 m: the shadow
+        // reaches δ = 0.2 · 0.05 / 0.95 = 10.5 mm further along +x
+        let light = [0.0, 0.0, 1.0];
+        let d = 0.2 * 0.05 / 0.95;
+        let with_shadow = vec![
+            [0.18, -0.02],
+            [0.22 + d, -0.02],
+            [0.22 + d, 0.02],
+            [0.18, 0.02],
+        ];
+        // the camera straight above the square sees all of the shadow
+        let cut = without_cast_shadow(&with_shadow, 0.05, light, [0.2, 0.0, 0.6]).unwrap();
+        let b = geom::bounds(&cut);
+        assert!(
+            (b[2] - 0.22).abs() < 0.0015 && (b[0] - 0.18).abs() < 0.0015,
+            "{b:?}"
+        );
+        assert!((area(&cut) - 0.0016).abs() < 0.00008, "area {}", area(&cut));
+        // the camera beside the light: the square hides its own shadow from it, nothing is cut
+        let kept = without_cast_shadow(&with_shadow, 0.05, light, [0.0, 0.0, 0.6]).unwrap();
+        assert!((area(&kept) - area(&with_shadow)).abs() < 1e-9);
+        // no light, or a flat object: unchanged
+        let flat = without_cast_shadow(&with_shadow, 0.004, light, [0.2, 0.0, 0.6]).unwrap();
+        assert_eq!(flat.len(), with_shadow.len());
+        let dark =
+            without_cast_shadow(&with_shadow, 0.05, [0.0, 0.0, 0.0], [0.2, 0.0, 0.6]).unwrap();
+        assert_eq!(dark.len(), with_shadow.len());
+    }
 }

@@ -164,6 +164,36 @@ pub fn point_line_distance(p: P2, a: P2, b: P2) -> f64 {
     cross(d, sub(p, a)).abs() / l
 }
 
+/// Convex hull (Andrew's monotone chain), counter-clockwise.
+pub fn convex_hull(pts: &[P2]) -> Vec<P2> {
+    let mut p: Vec<P2> = pts.to_vec();
+    p.sort_by(|a, b| a[0].total_cmp(&b[0]).then(a[1].total_cmp(&b[1])));
+    p.dedup();
+    if p.len() < 3 {
+        return p;
+    }
+    let turn = |o: P2, a: P2, b: P2| cross(sub(a, o), sub(b, o));
+    let mut hull: Vec<P2> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &P2>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for &q in iter {
+            while hull.len() >= start + 2
+                && turn(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(q);
+        }
+        hull.pop();
+    }
+    hull
+}
+
 /// Angle wrapped to (−π/2, π/2] (a grasp axis and its reverse are the same grasp).
 pub fn wrap_axis(a: f64) -> f64 {
     let pi = std::f64::consts::PI;

@@ -223,7 +223,7 @@ pub fn plan(
     let (w, h) = (gray.cols() as f64, gray.rows() as f64);
     let mut mt = ModelTimings::default();
     let mut models = model::model_objects(gray, cfg, &mut mt)?;
-    let mut polarity: Vec<Option<region::Polarity>> = vec![None; models.len()];
+    let mut polarity: Vec<Refined> = vec![Refined::default(); models.len()];
     if method == Method::Improved {
         // the improved method models the object's region against the table, without its shadow
         polarity = refine_regions(gray, cam, cfg, &mut models)?;
@@ -246,10 +246,7 @@ pub fn plan(
                 let mut m2 = model::model_objects(f2.gray, cfg, &mut mt2)?;
                 refine_regions(f2.gray, f2.camera, cfg, &mut m2)?;
                 // a bright object's region is its top alone; any other silhouette holds walls
-                let prism: Vec<bool> = polarity
-                    .iter()
-                    .map(|p| *p != Some(region::Polarity::Bright))
-                    .collect();
+                let prism: Vec<bool> = polarity.iter().map(|p| !p.bright()).collect();
                 footprint::stereo_heights(&models, cam, &m2, f2.camera, &prism)?
             }
             None => vec![None; models.len()],
@@ -330,12 +327,22 @@ pub fn plan(
                 .iter()
                 .enumerate()
                 .map(|(i, m)| {
-                    footprint::footprint(
-                        m,
-                        cam,
-                        heights[i].0.unwrap_or(0.0),
-                        polarity[i] == Some(region::Polarity::Bright),
-                    )
+                    let h = heights[i].0.unwrap_or(0.0);
+                    let f = footprint::footprint(m, cam, h, polarity[i].bright())?;
+                    // a dark object's region holds its cast shadow unless it was split off
+                    let shadow_in = !polarity[i].bright() && !polarity[i].shadow_removed;
+                    Ok(match (f, shadow_in) {
+                        (Some(f), true) => {
+                            let e = cam.centre_table;
+                            Some(footprint::without_cast_shadow(
+                                &f,
+                                h,
+                                cfg.light_pos_m,
+                                [e.x, e.y, e.z],
+                            )?)
+                        }
+                        (f, _) => f,
+                    })
                 })
                 .collect::<opencv::Result<_>>()?;
             for (i, m) in models.iter().enumerate() {
@@ -485,6 +492,22 @@ fn shadow_dir(cam: &Camera, light: [f64; 3], m: &ObjectModel) -> Option<[f64; 2]
     (n > 1e-9).then(|| [(u1 - u0) / n, (v1 - v0) / n])
 }
 
+/// What the region refinement found out about an object's region.
+#[derive(Debug, Clone, Copy, Default)]
+struct Refined {
+    /// `None`: the thesis contour stayed.
+    polarity: Option<region::Polarity>,
+    /// A dark object's cast shadow was split off its region.
+    shadow_removed: bool,
+}
+
+impl Refined {
+    /// The region is a bright object's top alone (no walls, no shadow).
+    fn bright(&self) -> bool {
+        self.polarity == Some(region::Polarity::Bright)
+    }
+}
+
 /// The improved method's object regions (`vision::region`): the thesis contour of every object
 /// is replaced by its region against the table, the cast shadow removed.
 fn refine_regions(
@@ -492,7 +515,7 @@ fn refine_regions(
     cam: &Camera,
     cfg: &GraspConfig,
     models: &mut Vec<ObjectModel>,
-) -> opencv::Result<Vec<Option<region::Polarity>>> {
+) -> opencv::Result<Vec<Refined>> {
     let light = cfg.light_pos_m;
     let thesis = models.clone();
     let mut pol = Vec::with_capacity(models.len());
@@ -503,10 +526,13 @@ fn refine_regions(
         };
         match region::object_region(gray, m, &rp)? {
             Some(r) => {
-                pol.push(Some(r.polarity));
+                pol.push(Refined {
+                    polarity: Some(r.polarity),
+                    shadow_removed: r.shadow_removed,
+                });
                 region::apply(m, r.contour)?;
             }
-            None => pol.push(None),
+            None => pol.push(Refined::default()),
         }
     }
     // fragments of one object (several thesis contours) grow into the same region: keep the
@@ -549,7 +575,7 @@ fn refine_regions(
     for i in 0..n {
         if revert[i] {
             models[i] = thesis[i].clone();
-            pol[i] = None;
+            pol[i] = Refined::default();
         }
     }
     let mut it = keep.iter();
@@ -565,15 +591,19 @@ fn refine_regions(
         let area = m.area_px;
         match region::object_region(gray, &m, &rp)? {
             Some(r) => {
-                let polarity = r.polarity;
                 let mut refined = m.clone();
                 region::apply(&mut refined, r.contour)?;
                 if refined.area_px >= 0.6 * area {
                     m = refined;
+                    pol.push(Refined {
+                        polarity: Some(r.polarity),
+                        shadow_removed: r.shadow_removed,
+                    });
+                } else {
+                    pol.push(Refined::default());
                 }
-                pol.push(Some(polarity));
             }
-            None => pol.push(None),
+            None => pol.push(Refined::default()),
         }
         models.push(m);
     }
