@@ -1,5 +1,19 @@
 //! The grasp plan of one frame (or two): object models, ranked candidates with every score
 //! component, the selected grasp, its gripper pose in the base frame, and per-stage timings.
+//!
+//! The `improved` method, in order:
+//! 1. the thesis contours become regions against the table (`vision::region`): fragments of one
+//!    object are merged, two objects grown together are not (`MERGED_REGION_SOLIDITY`), and
+//!    objects the threshold missed whole are found against a whole-image table model
+//!    (`vision::discover`);
+//! 2. heights from the second frame (`footprint::stereo_height`; dark silhouettes, which hold their
+//!    walls, compare the two views' prism footprints);
+//! 3. footprints on the table at that height, the walls removed, and a dark object's cast shadow
+//!    cut off with the calibrated light (`footprint::without_cast_shadow`);
+//! 4. candidates (interior Hough pairs, antipodal contour pairs, axes through the centroid), each
+//!    checked against the estimated footprint and its neighbours (`quality`), perturbed by ±σ, and
+//!    ranked by the positioning share × the share of friction / contact / centre-of-mass cases in
+//!    which the grip holds the torque, with a mass from the footprint's volume.
 
 use super::footprint;
 use super::geom::{self, P2};
