@@ -471,6 +471,10 @@ pub fn plan(
     })
 }
 
+/// A region of the whole-image comparison this many times the object's region means the object's
+/// region was a fragment.
+const FRAGMENT_RATIO: f64 = 2.0;
+
 /// Below this solidity (area over convex-hull area) a region that swallowed another object's
 /// centroid is two objects, not one object's fragments.
 const MERGED_REGION_SOLIDITY: f64 = 0.8;
@@ -596,6 +600,39 @@ fn refine_regions(
     models.retain(|_| *it.next().unwrap_or(&true));
     let mut it = keep.iter();
     pol.retain(|_| *it.next().unwrap_or(&true));
+    // a region far larger than the object's, around its centroid and no other's, in the whole-
+    // image comparison with the table: the local step saw a fragment of a low-contrast object
+    let regions = discover::deviating_regions(gray, models, &Default::default())?;
+    let whole: Vec<opencv::core::Vector<opencv::core::Point>> = regions
+        .into_iter()
+        .map(|c| opencv::core::Vector::from_slice(&c))
+        .collect();
+    let centroids: Vec<[f64; 2]> = models.iter().map(|m| m.centroid_px).collect();
+    let inside = |c: &opencv::core::Vector<opencv::core::Point>, q: [f64; 2]| {
+        opencv::imgproc::point_polygon_test(
+            c,
+            opencv::core::Point2f::new(q[0] as f32, q[1] as f32),
+            false,
+        )
+        .map(|d| d >= 0.0)
+    };
+    for i in 0..models.len() {
+        for c in &whole {
+            if !inside(c, centroids[i])? {
+                continue;
+            }
+            let area = opencv::imgproc::contour_area(c, false)?;
+            let alone = centroids
+                .iter()
+                .enumerate()
+                .all(|(j, q)| j == i || !inside(c, *q).unwrap_or(true));
+            if alone && area >= FRAGMENT_RATIO * models[i].area_px {
+                region::apply(&mut models[i], c.to_vec())?;
+                pol[i] = Refined::default();
+            }
+            break;
+        }
+    }
     // objects the threshold missed whole
     for mut m in discover::unmodelled_objects(gray, models, cfg, &Default::default())? {
         let rp = region::RegionParams {

@@ -141,13 +141,13 @@ pub fn fit_table(s: &Mat, exclude: &Mat, step: usize) -> opencv::Result<Option<T
     Ok(Some(surf))
 }
 
-/// Objects in `gray` that none of `known` covers (larger first).
-pub fn unmodelled_objects(
+/// The frame smoothed, the known objects' mask (filled, grown by the margin) and the table
+/// surface fitted outside them.
+fn table_and_known(
     gray: &Mat,
     known: &[ObjectModel],
-    cfg: &GraspConfig,
     p: &DiscoverParams,
-) -> opencv::Result<Vec<ObjectModel>> {
+) -> opencv::Result<(Mat, Mat, Option<TableSurface>)> {
     let (w, h) = (gray.cols(), gray.rows());
     let mut smooth = Mat::default();
     imgproc::blur(
@@ -190,7 +190,92 @@ pub fn unmodelled_objects(
         )?;
         known_mask = grown;
     }
-    let Some(surf) = fit_table(&smooth, &known_mask, p.sample_step)? else {
+    let surf = fit_table(&smooth, &known_mask, p.sample_step)?;
+    Ok((smooth, known_mask, surf))
+}
+
+/// The outer contours of every region that differs from the table (the known objects included,
+/// not only what they miss), closed 9 × 9: an object's whole extent where the thesis threshold
+/// and the local region saw a fragment of a low-contrast object.
+pub fn deviating_regions(
+    gray: &Mat,
+    known: &[ObjectModel],
+    p: &DiscoverParams,
+) -> opencv::Result<Vec<Vec<Point>>> {
+    let (smooth, known_mask, surf) = table_and_known(gray, known, p)?;
+    let _ = known_mask;
+    let Some(surf) = surf else {
+        return Ok(Vec::new());
+    };
+    let (w, h) = (gray.cols(), gray.rows());
+    let mut any = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    {
+        let sd = smooth.data_bytes()?;
+        let ad = any.data_bytes_mut()?;
+        for r in 0..h {
+            for c in 0..w {
+                let i = (r * w + c) as usize;
+                let t = surf.at(c as f64, r as f64);
+                let thr = (p.sigma_k * surf.sigma).max(p.min_contrast * t.max(1.0));
+                if (sd[i] as f64 - t).abs() > thr {
+                    ad[i] = 255;
+                }
+            }
+        }
+    }
+    let closed = open_close(&any)?;
+    let mut contours: Vector<Vector<Point>> = Vector::new();
+    imgproc::find_contours(
+        &closed,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(0, 0),
+    )?;
+    Ok(contours.iter().map(|c| c.to_vec()).collect())
+}
+
+/// Specks removed (open 3 × 3), gaps bridged (close 9 × 9).
+fn open_close(mask: &Mat) -> opencv::Result<Mat> {
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(3, 3), Point::new(-1, -1))?;
+    let mut opened = Mat::default();
+    imgproc::morphology_ex(
+        mask,
+        &mut opened,
+        imgproc::MORPH_OPEN,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    let kernel =
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(9, 9), Point::new(-1, -1))?;
+    let mut closed = Mat::default();
+    imgproc::morphology_ex(
+        &opened,
+        &mut closed,
+        imgproc::MORPH_CLOSE,
+        &kernel,
+        Point::new(-1, -1),
+        1,
+        core::BORDER_CONSTANT,
+        imgproc::morphology_default_border_value()?,
+    )?;
+    Ok(closed)
+}
+
+/// Objects in `gray` that none of `known` covers (larger first).
+pub fn unmodelled_objects(
+    gray: &Mat,
+    known: &[ObjectModel],
+    cfg: &GraspConfig,
+    p: &DiscoverParams,
+) -> opencv::Result<Vec<ObjectModel>> {
+    let (w, h) = (gray.cols(), gray.rows());
+    let (smooth, known_mask, surf) = table_and_known(gray, known, p)?;
+    let Some(surf) = surf else {
         return Ok(Vec::new());
     };
     // deviating pixels outside the known objects; each remembers its sign
@@ -219,32 +304,7 @@ pub fn unmodelled_objects(
             }
         }
     }
-    let kernel =
-        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(3, 3), Point::new(-1, -1))?;
-    let mut opened = Mat::default();
-    imgproc::morphology_ex(
-        &any,
-        &mut opened,
-        imgproc::MORPH_OPEN,
-        &kernel,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        imgproc::morphology_default_border_value()?,
-    )?;
-    let kernel =
-        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(9, 9), Point::new(-1, -1))?;
-    let mut closed = Mat::default();
-    imgproc::morphology_ex(
-        &opened,
-        &mut closed,
-        imgproc::MORPH_CLOSE,
-        &kernel,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        imgproc::morphology_default_border_value()?,
-    )?;
+    let closed = open_close(&any)?;
     let mut contours: Vector<Vector<Point>> = Vector::new();
     imgproc::find_contours(
         &closed,
@@ -429,6 +489,24 @@ mod tests {
         let found = unmodelled_objects(&img, &known, &cfg, &p).unwrap();
         assert_eq!(found.len(), 1);
         assert!(found[0].centroid_px[0] > 160.0);
+    }
+
+    #[test]
+    fn a_low_contrast_object_is_one_deviating_region_whether_modelled_or_not() {
+        // 8 % darker than the table, as the letter opener is
+        let img = table(&[((80, 100, 240, 124), 136.0)]);
+        let p = DiscoverParams::default();
+        let fragment = [model_of_rect(80, 100, 240, 104)];
+        for known in [&[][..], &fragment[..]] {
+            let regions = deviating_regions(&img, known, &p).unwrap();
+            let areas: Vec<f64> = regions
+                .iter()
+                .map(|c| imgproc::contour_area(&Vector::<Point>::from_slice(c), false).unwrap())
+                .filter(|a| *a > 100.0)
+                .collect();
+            assert_eq!(areas.len(), 1, "{areas:?}");
+            assert!((areas[0] - 160.0 * 24.0).abs() < 600.0, "area {}", areas[0]);
+        }
     }
 
     #[test]
