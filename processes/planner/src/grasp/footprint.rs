@@ -61,12 +61,28 @@ pub fn footprint(
     ];
     let span = (b[2] - b[0]).max(b[3] - b[1]);
     let res = (span / 900.0).max(0.0005);
-    let w = ((b[2] - b[0]) / res).ceil() as i32 + 4;
-    let hh = ((b[3] - b[1]) / res).ceil() as i32 + 4;
+    Ok(Some(match raster_intersection(&top, &bottom, b, res, 4)? {
+        Some((_, poly)) => poly,
+        None => ccw(top),
+    }))
+}
+
+/// The largest region of `a ∩ b` rasterised on a grid of `res` metres over `bounds` (which hold
+/// `a`; what of `b` lies outside is cut) with 2 cells before and `pad` − 2 after, simplified to 0.8
+/// cells, counter-clockwise, and its area (m²); `None` when it is empty or degenerate.
+fn raster_intersection(
+    a: &[P2],
+    b: &[P2],
+    bounds: [f64; 4],
+    res: f64,
+    pad: i32,
+) -> opencv::Result<Option<(f64, Vec<P2>)>> {
+    let w = ((bounds[2] - bounds[0]) / res).ceil() as i32 + pad;
+    let hh = ((bounds[3] - bounds[1]) / res).ceil() as i32 + pad;
     let to_grid = |p: &P2| {
         Point::new(
-            ((p[0] - b[0]) / res).round() as i32 + 2,
-            ((p[1] - b[1]) / res).round() as i32 + 2,
+            ((p[0] - bounds[0]) / res).round() as i32 + 2,
+            ((p[1] - bounds[1]) / res).round() as i32 + 2,
         )
     };
     let fill = |poly: &[P2]| -> opencv::Result<Mat> {
@@ -83,10 +99,8 @@ pub fn footprint(
         )?;
         Ok(m)
     };
-    let mt = fill(&top)?;
-    let mb = fill(&bottom)?;
     let mut both = Mat::default();
-    core::bitwise_and(&mt, &mb, &mut both, &core::no_array())?;
+    core::bitwise_and(&fill(a)?, &fill(b)?, &mut both, &core::no_array())?;
     let mut cs: Vector<Vector<Point>> = Vector::new();
     imgproc::find_contours(
         &both,
@@ -97,24 +111,29 @@ pub fn footprint(
     )?;
     let mut best: Option<(f64, Vector<Point>)> = None;
     for c in cs.iter() {
-        let a = imgproc::contour_area(&c, false)?;
-        if best.as_ref().is_none_or(|(ba, _)| a > *ba) {
-            best = Some((a, c));
+        let area = imgproc::contour_area(&c, false)?;
+        if best.as_ref().is_none_or(|(ba, _)| area > *ba) {
+            best = Some((area, c));
         }
     }
-    let Some((_, c)) = best else {
-        return Ok(Some(ccw(top)));
+    let Some((area, c)) = best else {
+        return Ok(None);
     };
     let mut simple = Vector::<Point>::new();
     imgproc::approx_poly_dp(&c, &mut simple, 0.8, true)?;
     if simple.len() < 3 {
-        return Ok(Some(ccw(top)));
+        return Ok(None);
     }
     let poly: Vec<P2> = simple
         .iter()
-        .map(|p| [b[0] + (p.x - 2) as f64 * res, b[1] + (p.y - 2) as f64 * res])
+        .map(|p| {
+            [
+                bounds[0] + (p.x - 2) as f64 * res,
+                bounds[1] + (p.y - 2) as f64 * res,
+            ]
+        })
         .collect();
-    Ok(Some(ccw(poly)))
+    Ok(Some((area * res * res, ccw(poly))))
 }
 
 /// The footprint without the cast shadow its region holds: with a point light at `light` (table
@@ -133,9 +152,7 @@ pub fn without_cast_shadow(
         return Ok(poly.to_vec());
     }
     // on an intricate outline the sweep is not the shadow's alone (and a cut would eat lobes)
-    if geom::signed_area(poly).abs()
-        < MIN_SHADOW_SOLIDITY * geom::signed_area(&geom::convex_hull(poly)).abs()
-    {
+    if geom::solidity(poly) < MIN_SHADOW_SOLIDITY {
         return Ok(poly.to_vec());
     }
     let c = geom::centroid(poly);
@@ -155,62 +172,13 @@ pub fn without_cast_shadow(
     }
     let delta = geom::scale(u, visible);
     let moved: Vec<P2> = poly.iter().map(|p| geom::sub(*p, delta)).collect();
-    let b = geom::bounds(poly);
-    let res = 0.0005;
-    let w = ((b[2] - b[0]) / res).ceil() as i32 + 5;
-    let hh = ((b[3] - b[1]) / res).ceil() as i32 + 5;
-    let to_grid = |p: &P2| {
-        Point::new(
-            ((p[0] - b[0]) / res).round() as i32 + 2,
-            ((p[1] - b[1]) / res).round() as i32 + 2,
-        )
-    };
-    let fill = |poly: &[P2]| -> opencv::Result<Mat> {
-        let mut m = Mat::new_rows_cols_with_default(hh, w, core::CV_8UC1, Scalar::all(0.0))?;
-        let pts: Vector<Vector<Point>> = Vector::from_iter([poly.iter().map(to_grid).collect()]);
-        imgproc::fill_poly(
-            &mut m,
-            &pts,
-            Scalar::all(255.0),
-            imgproc::LINE_8,
-            0,
-            Point::new(0, 0),
-        )?;
-        Ok(m)
-    };
-    let mut both = Mat::default();
-    core::bitwise_and(&fill(poly)?, &fill(&moved)?, &mut both, &core::no_array())?;
-    let mut cs: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &both,
-        &mut cs,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_SIMPLE,
-        Point::new(0, 0),
-    )?;
-    let mut best: Option<(f64, Vector<Point>)> = None;
-    for c in cs.iter() {
-        let a = imgproc::contour_area(&c, false)?;
-        if best.as_ref().is_none_or(|(ba, _)| a > *ba) {
-            best = Some((a, c));
-        }
-    }
-    let Some((area, c)) = best else {
-        return Ok(poly.to_vec());
-    };
     // a shadow cut that leaves less than half is a wrong guess (the region held no shadow)
-    if area * res * res < 0.5 * geom::signed_area(poly).abs() {
-        return Ok(poly.to_vec());
-    }
-    let mut simple = Vector::<Point>::new();
-    imgproc::approx_poly_dp(&c, &mut simple, 0.8, true)?;
-    if simple.len() < 3 {
-        return Ok(poly.to_vec());
-    }
-    Ok(ccw(simple
-        .iter()
-        .map(|p| [b[0] + (p.x - 2) as f64 * res, b[1] + (p.y - 2) as f64 * res])
-        .collect()))
+    Ok(
+        match raster_intersection(poly, &moved, geom::bounds(poly), 0.0005, 5)? {
+            Some((area, cut)) if area >= 0.5 * geom::signed_area(poly).abs() => cut,
+            _ => poly.to_vec(),
+        },
+    )
 }
 
 /// Below this height, or visible over less than this, a cast shadow is too thin to matter.

@@ -194,6 +194,16 @@ pub fn convex_hull(pts: &[P2]) -> Vec<P2> {
     hull
 }
 
+/// Area over convex-hull area (1 for a convex polygon; 0 when degenerate).
+pub fn solidity(poly: &[P2]) -> f64 {
+    let hull = signed_area(&convex_hull(poly)).abs();
+    if hull > 0.0 {
+        signed_area(poly).abs() / hull
+    } else {
+        0.0
+    }
+}
+
 /// Angle wrapped to (−π/2, π/2] (a grasp axis and its reverse are the same grasp).
 pub fn wrap_axis(a: f64) -> f64 {
     let pi = std::f64::consts::PI;

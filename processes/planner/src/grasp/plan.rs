@@ -481,15 +481,19 @@ const MERGED_REGION_SOLIDITY: f64 = 0.8;
 /// … when both thesis contours already were at least this share of it (a fragment is smaller).
 const WHOLE_SHARE: f64 = 0.3;
 
-fn solidity(c: &opencv::core::Vector<opencv::core::Point>) -> opencv::Result<f64> {
-    let mut hull = opencv::core::Vector::<opencv::core::Point>::new();
-    opencv::imgproc::convex_hull(c, &mut hull, false, true)?;
-    let ha = opencv::imgproc::contour_area(&hull, false)?;
-    Ok(if ha > 0.0 {
-        opencv::imgproc::contour_area(c, false)? / ha
-    } else {
-        0.0
-    })
+/// Whether the image point q lies inside or on the contour.
+fn contains_px(c: &opencv::core::Vector<opencv::core::Point>, q: [f64; 2]) -> opencv::Result<bool> {
+    opencv::imgproc::point_polygon_test(
+        c,
+        opencv::core::Point2f::new(q[0] as f32, q[1] as f32),
+        false,
+    )
+    .map(|d| d >= 0.0)
+}
+
+fn pixel_solidity(contour: &[opencv::core::Point]) -> f64 {
+    let pts: Vec<P2> = contour.iter().map(|p| [p.x as f64, p.y as f64]).collect();
+    geom::solidity(&pts)
 }
 
 /// Direction in the image from the object towards its cast shadow, when the light is calibrated.
@@ -569,17 +573,11 @@ fn refine_regions(
             if !keep[j] {
                 continue;
             }
-            let c = models[j].centroid_px;
-            let inside = opencv::imgproc::point_polygon_test(
-                &ci,
-                opencv::core::Point2f::new(c[0] as f32, c[1] as f32),
-                false,
-            )? >= 0.0;
-            if inside {
+            if contains_px(&ci, models[j].centroid_px)? {
                 let region_area = models[i].area_px;
                 let both_whole = thesis[i].area_px >= WHOLE_SHARE * region_area
                     && thesis[j].area_px >= WHOLE_SHARE * region_area;
-                if !both_whole || solidity(&ci)? >= MERGED_REGION_SOLIDITY {
+                if !both_whole || pixel_solidity(&models[i].contour) >= MERGED_REGION_SOLIDITY {
                     keep[j] = false;
                 } else {
                     // a region that holds two thesis objects and is not compact has grown over
@@ -608,24 +606,16 @@ fn refine_regions(
         .map(|c| opencv::core::Vector::from_slice(&c))
         .collect();
     let centroids: Vec<[f64; 2]> = models.iter().map(|m| m.centroid_px).collect();
-    let inside = |c: &opencv::core::Vector<opencv::core::Point>, q: [f64; 2]| {
-        opencv::imgproc::point_polygon_test(
-            c,
-            opencv::core::Point2f::new(q[0] as f32, q[1] as f32),
-            false,
-        )
-        .map(|d| d >= 0.0)
-    };
     for i in 0..models.len() {
         for c in &whole {
-            if !inside(c, centroids[i])? {
+            if !contains_px(c, centroids[i])? {
                 continue;
             }
             let area = opencv::imgproc::contour_area(c, false)?;
             let alone = centroids
                 .iter()
                 .enumerate()
-                .all(|(j, q)| j == i || !inside(c, *q).unwrap_or(true));
+                .all(|(j, q)| j == i || !contains_px(c, *q).unwrap_or(true));
             if alone && area >= FRAGMENT_RATIO * models[i].area_px {
                 region::apply(&mut models[i], c.to_vec())?;
                 pol[i] = Refined::default();

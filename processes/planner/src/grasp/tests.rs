@@ -155,27 +155,15 @@ fn pair_across_two_objects_is_never_chosen_and_neighbours_block_jaws() {
     }
 }
 
-#[test]
-fn stereo_height_fixes_border_parallax() {
-    // a 4 cm tall block near the left image border
-    let blk = box_prism(-0.17, 0.0, 0.0, 0.03, 0.02, 0.04, 35.0);
+/// The improved plan of the prisms seen from the nadir camera and from one 5 cm to the left
+/// (texture seeds `seed` and `seed + 1`).
+fn run_stereo(prisms: &[Prism], seed: u64) -> GraspPlan {
     let cam1 = camera_at(0.0, 0.0);
     let cam2 = camera_at(-0.05, 0.0);
-    let img1 = synthetic::render(&cam1, std::slice::from_ref(&blk), 185.0, 3.0, 1).unwrap();
-    let img2 = synthetic::render(&cam2, std::slice::from_ref(&blk), 185.0, 3.0, 2).unwrap();
-    let p = params();
-    let mono = plan(
-        &p,
-        Method::Improved,
-        Frame {
-            gray: &img1,
-            camera: &cam1,
-        },
-        None,
-    )
-    .unwrap();
-    let st = plan(
-        &p,
+    let img1 = synthetic::render(&cam1, prisms, 185.0, 3.0, seed).unwrap();
+    let img2 = synthetic::render(&cam2, prisms, 185.0, 3.0, seed + 1).unwrap();
+    plan(
+        &params(),
         Method::Improved,
         Frame {
             gray: &img1,
@@ -186,7 +174,26 @@ fn stereo_height_fixes_border_parallax() {
             camera: &cam2,
         }),
     )
+    .unwrap()
+}
+
+#[test]
+fn stereo_height_fixes_border_parallax() {
+    // a 4 cm tall block near the left image border
+    let blk = box_prism(-0.17, 0.0, 0.0, 0.03, 0.02, 0.04, 35.0);
+    let cam1 = camera_at(0.0, 0.0);
+    let img1 = synthetic::render(&cam1, std::slice::from_ref(&blk), 185.0, 3.0, 1).unwrap();
+    let mono = plan(
+        &params(),
+        Method::Improved,
+        Frame {
+            gray: &img1,
+            camera: &cam1,
+        },
+        None,
+    )
     .unwrap();
+    let st = run_stereo(std::slice::from_ref(&blk), 1);
     let o = &st.objects[0];
     assert_eq!(o.height_source, "stereo");
     let h = o.height_m.unwrap();
@@ -220,24 +227,7 @@ fn a_tall_dark_prism_beside_its_shadow_gets_its_height() {
         0.0005,
         40.0,
     );
-    let scene = [shadow, blk];
-    let cam1 = camera_at(0.0, 0.0);
-    let cam2 = camera_at(-0.05, 0.0);
-    let img1 = synthetic::render(&cam1, &scene, 185.0, 3.0, 3).unwrap();
-    let img2 = synthetic::render(&cam2, &scene, 185.0, 3.0, 4).unwrap();
-    let st = plan(
-        &params(),
-        Method::Improved,
-        Frame {
-            gray: &img1,
-            camera: &cam1,
-        },
-        Some(Frame {
-            gray: &img2,
-            camera: &cam2,
-        }),
-    )
-    .unwrap();
+    let st = run_stereo(&[shadow, blk], 3);
     let o = &st.objects[0];
     assert_eq!(o.height_source, "stereo");
     let h = o.height_m.unwrap();

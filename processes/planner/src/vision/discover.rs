@@ -10,6 +10,7 @@
 //! component right beside a modelled object is taken for its cast shadow and dropped.
 
 use super::model::{self, ObjectModel};
+use super::region::{median, morph_rect};
 use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -83,14 +84,6 @@ fn solve6(samples: &[(f64, f64, f64)], surf: &TableSurface) -> Option<[f64; 6]> 
     let m = nalgebra::Matrix6::from_fn(|i, j| if i <= j { m[i][j] } else { m[j][i] });
     let s = m.cholesky()?.solve(&nalgebra::Vector6::from(rhs));
     Some([s[0], s[1], s[2], s[3], s[4], s[5]])
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let k = v.len() / 2;
-    *v.select_nth_unstable_by(k, f64::total_cmp).1
 }
 
 /// Fits the table surface to the smoothed image `s`, leaving out pixels set in `exclude`.
@@ -172,23 +165,11 @@ fn table_and_known(
             0,
             Point::new(0, 0),
         )?;
-        let k = 2 * p.known_margin_px + 1;
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            Size::new(k, k),
-            Point::new(-1, -1),
-        )?;
-        let mut grown = Mat::default();
-        imgproc::dilate(
+        known_mask = morph_rect(
             &known_mask,
-            &mut grown,
-            &kernel,
-            Point::new(-1, -1),
-            1,
-            core::BORDER_CONSTANT,
-            imgproc::morphology_default_border_value()?,
+            imgproc::MORPH_DILATE,
+            2 * p.known_margin_px + 1,
         )?;
-        known_mask = grown;
     }
     let surf = fit_table(&smooth, &known_mask, p.sample_step)?;
     Ok((smooth, known_mask, surf))
@@ -202,27 +183,11 @@ pub fn deviating_regions(
     known: &[ObjectModel],
     p: &DiscoverParams,
 ) -> opencv::Result<Vec<Vec<Point>>> {
-    let (smooth, known_mask, surf) = table_and_known(gray, known, p)?;
-    let _ = known_mask;
+    let (smooth, _, surf) = table_and_known(gray, known, p)?;
     let Some(surf) = surf else {
         return Ok(Vec::new());
     };
-    let (w, h) = (gray.cols(), gray.rows());
-    let mut any = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
-    {
-        let sd = smooth.data_bytes()?;
-        let ad = any.data_bytes_mut()?;
-        for r in 0..h {
-            for c in 0..w {
-                let i = (r * w + c) as usize;
-                let t = surf.at(c as f64, r as f64);
-                let thr = (p.sigma_k * surf.sigma).max(p.min_contrast * t.max(1.0));
-                if (sd[i] as f64 - t).abs() > thr {
-                    ad[i] = 255;
-                }
-            }
-        }
-    }
+    let (any, _) = deviations(&smooth, &surf, p, None)?;
     let closed = open_close(&any)?;
     let mut contours: Vector<Vector<Point>> = Vector::new();
     imgproc::find_contours(
@@ -237,33 +202,51 @@ pub fn deviating_regions(
 
 /// Specks removed (open 3 × 3), gaps bridged (close 9 × 9).
 fn open_close(mask: &Mat) -> opencv::Result<Mat> {
-    let kernel =
-        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(3, 3), Point::new(-1, -1))?;
-    let mut opened = Mat::default();
-    imgproc::morphology_ex(
-        mask,
-        &mut opened,
-        imgproc::MORPH_OPEN,
-        &kernel,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        imgproc::morphology_default_border_value()?,
-    )?;
-    let kernel =
-        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(9, 9), Point::new(-1, -1))?;
-    let mut closed = Mat::default();
-    imgproc::morphology_ex(
-        &opened,
-        &mut closed,
+    morph_rect(
+        &morph_rect(mask, imgproc::MORPH_OPEN, 3)?,
         imgproc::MORPH_CLOSE,
-        &kernel,
-        Point::new(-1, -1),
-        1,
-        core::BORDER_CONSTANT,
-        imgproc::morphology_default_border_value()?,
-    )?;
-    Ok(closed)
+        9,
+    )
+}
+
+/// The pixels of the smoothed frame that differ from the table surface (`any`) and those of them
+/// brighter than it (`bright`), outside `exclude` when given.
+fn deviations(
+    smooth: &Mat,
+    surf: &TableSurface,
+    p: &DiscoverParams,
+    exclude: Option<&Mat>,
+) -> opencv::Result<(Mat, Mat)> {
+    let (w, h) = (smooth.cols(), smooth.rows());
+    let mut bright = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    let mut any = bright.clone();
+    {
+        let sd = smooth.data_bytes()?;
+        let kd = match exclude {
+            Some(m) => Some(m.data_bytes()?),
+            None => None,
+        };
+        let bd = bright.data_bytes_mut()?;
+        let ad = any.data_bytes_mut()?;
+        for r in 0..h {
+            for c in 0..w {
+                let i = (r * w + c) as usize;
+                if kd.is_some_and(|k| k[i] != 0) {
+                    continue;
+                }
+                let t = surf.at(c as f64, r as f64);
+                let thr = (p.sigma_k * surf.sigma).max(p.min_contrast * t.max(1.0));
+                let v = sd[i] as f64;
+                if v > t + thr {
+                    bd[i] = 255;
+                    ad[i] = 255;
+                } else if v < t - thr {
+                    ad[i] = 255;
+                }
+            }
+        }
+    }
+    Ok((any, bright))
 }
 
 /// Objects in `gray` that none of `known` covers (larger first).
@@ -279,31 +262,7 @@ pub fn unmodelled_objects(
         return Ok(Vec::new());
     };
     // deviating pixels outside the known objects; each remembers its sign
-    let mut bright = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
-    let mut any = bright.clone();
-    {
-        let sd = smooth.data_bytes()?;
-        let kd = known_mask.data_bytes()?;
-        let bd = bright.data_bytes_mut()?;
-        let ad = any.data_bytes_mut()?;
-        for r in 0..h {
-            for c in 0..w {
-                let i = (r * w + c) as usize;
-                if kd[i] != 0 {
-                    continue;
-                }
-                let t = surf.at(c as f64, r as f64);
-                let thr = (p.sigma_k * surf.sigma).max(p.min_contrast * t.max(1.0));
-                let v = sd[i] as f64;
-                if v > t + thr {
-                    bd[i] = 255;
-                    ad[i] = 255;
-                } else if v < t - thr {
-                    ad[i] = 255;
-                }
-            }
-        }
-    }
+    let (any, bright) = deviations(&smooth, &surf, p, Some(&known_mask))?;
     let closed = open_close(&any)?;
     let mut contours: Vector<Vector<Point>> = Vector::new();
     imgproc::find_contours(
@@ -319,25 +278,11 @@ pub fn unmodelled_objects(
     };
     let found = model::objects_from_contours(&contours, w, h, &area_cfg)?;
     // a mostly dark component next to a known object is its shadow
-    let touch = {
-        let k = 2 * (p.known_margin_px + 3) + 1;
-        let kernel = imgproc::get_structuring_element(
-            imgproc::MORPH_RECT,
-            Size::new(k, k),
-            Point::new(-1, -1),
-        )?;
-        let mut t = Mat::default();
-        imgproc::dilate(
-            &known_mask,
-            &mut t,
-            &kernel,
-            Point::new(-1, -1),
-            1,
-            core::BORDER_CONSTANT,
-            imgproc::morphology_default_border_value()?,
-        )?;
-        t
-    };
+    let touch = morph_rect(
+        &known_mask,
+        imgproc::MORPH_DILATE,
+        2 * (p.known_margin_px + 3) + 1,
+    )?;
     let mut out = Vec::new();
     for m in found {
         let (mut n, mut nb, mut near) = (0usize, 0usize, false);

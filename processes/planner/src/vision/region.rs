@@ -66,7 +66,7 @@ pub struct Region {
     pub extent_px: Rect,
 }
 
-fn median(v: &mut [f64]) -> f64 {
+pub(crate) fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
@@ -143,21 +143,28 @@ fn table_model(gray: &Mat, roi: Rect, ring: i32) -> opencv::Result<Option<([f64;
     Ok(Some((plane, sigma)))
 }
 
-/// Closes a binary mask 5×5 and returns the external contours (offset to image coordinates).
-fn outer_contours(mask: &Mat, offset: Point) -> opencv::Result<Vec<(f64, Vec<Point>)>> {
+/// `op` (`MORPH_OPEN`, `MORPH_CLOSE`, `MORPH_DILATE`, …) with a `k × k` square, the image's outside
+/// counting as background.
+pub(crate) fn morph_rect(src: &Mat, op: i32, k: i32) -> opencv::Result<Mat> {
     let kernel =
-        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(5, 5), Point::new(-1, -1))?;
-    let mut closed = Mat::default();
+        imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))?;
+    let mut out = Mat::default();
     imgproc::morphology_ex(
-        mask,
-        &mut closed,
-        imgproc::MORPH_CLOSE,
+        src,
+        &mut out,
+        op,
         &kernel,
         Point::new(-1, -1),
         1,
         core::BORDER_CONSTANT,
         imgproc::morphology_default_border_value()?,
     )?;
+    Ok(out)
+}
+
+/// Closes a binary mask 5×5 and returns the external contours (offset to image coordinates).
+fn outer_contours(mask: &Mat, offset: Point) -> opencv::Result<Vec<(f64, Vec<Point>)>> {
+    let closed = morph_rect(mask, imgproc::MORPH_CLOSE, 5)?;
     let mut cs: Vector<Vector<Point>> = Vector::new();
     imgproc::find_contours(
         &closed,
