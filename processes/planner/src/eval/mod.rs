@@ -69,6 +69,11 @@ pub struct TrialRecord {
     pub failure: Option<String>,
     pub oracle_p_success: f64,
     pub oracle_feasible: bool,
+    /// The oracle's best grasp at this pose (to compare with `grasp`).
+    pub oracle_grasp: Option<Grasp>,
+    /// The object's true pose in this trial (table frame): `[x_m, y_m, yaw_rad]`, so the trial
+    /// can be judged again with `robot-sim judge` on a scenario with this pose.
+    pub object_pose: [f64; 3],
     pub planning_ms: f64,
     /// Grasp-centre error along the closing direction (planned centre vs the middle of the true
     /// contacts), metres; with the method's own height estimate and (improved) without the
@@ -179,7 +184,8 @@ fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
 }
 
 /// Mixes a scenario seed with a trial number.
-fn trial_seed(base: u64, trial: u32) -> u64 {
+/// The scene seed of trial `trial` of a scenario with seed `base` (its poses and frame noise).
+pub fn trial_seed(base: u64, trial: u32) -> u64 {
     let mut z = base ^ (u64::from(trial) + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
@@ -211,19 +217,8 @@ fn stats(v: &[f64]) -> Stats {
 
 /// The planner's idea of the camera: calibrated intrinsics and hand-eye on the measured flange.
 pub fn planner_camera(cfg: &rt_config::Config, q: &[f64; 7], shift_m: f64) -> Result<Camera> {
-    let arm = shared_types::kinematics::Lbr4::default();
-    let t = arm.fk_flange(q)
-        * cfg.camera.t_flange_camera.isometry()
-        * Isometry3::from(Translation3::new(shift_m, 0.0, 0.0));
+    let json = planner_camera_json(cfg, q, shift_m);
     let c = &cfg.camera;
-    let json = CameraJson {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-        t_base_camera: CameraJson::matrix_of(&t),
-    };
     Ok(Camera::new(
         &json,
         cfg.cell.table.t_base_table.isometry(),
@@ -231,6 +226,23 @@ pub fn planner_camera(cfg: &rt_config::Config, q: &[f64; 7], shift_m: f64) -> Re
         c.height,
         "config [camera]",
     )?)
+}
+
+/// The `camera` object of [`planner_camera`], as `planner grasp --camera-pose` reads it.
+pub fn planner_camera_json(cfg: &rt_config::Config, q: &[f64; 7], shift_m: f64) -> CameraJson {
+    let arm = shared_types::kinematics::Lbr4::default();
+    let t = arm.fk_flange(q)
+        * cfg.camera.t_flange_camera.isometry()
+        * Isometry3::from(Translation3::new(shift_m, 0.0, 0.0));
+    let c = &cfg.camera;
+    CameraJson {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        dist: c.dist,
+        t_base_camera: CameraJson::matrix_of(&t),
+    }
 }
 
 fn gray_mat(img: &render::GrayImage) -> Result<opencv::core::Mat> {
@@ -332,6 +344,16 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
         std::fs::create_dir_all(&overlays_dir)?;
     }
     std::fs::create_dir_all(&a.out)?;
+    if !a.no_images {
+        // every trial can be planned again with `planner grasp --camera-pose camera.json`
+        for (name, shift) in [("camera.json", 0.0), ("camera2.json", baseline)] {
+            let c = planner_camera_json(&cfg, &q, shift);
+            std::fs::write(
+                a.out.join(name),
+                serde_json::to_string_pretty(&serde_json::json!({ "camera": c }))?,
+            )?;
+        }
+    }
     let mut records: Vec<TrialRecord> = Vec::new();
     let mut skipped = Vec::new();
     let mut used = Vec::new();
@@ -430,9 +452,9 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                 let truth_c = objs[ti].centroid();
                 let seed = robust::derive_seed(cfg.judge.seed, scene.seed, &obj.name);
                 // the oracle at this trial's pose: feasibility is decided per trial
-                let (orc_p, feasible) = {
+                let (orc_p, feasible, orc_grasp) = {
                     let r = oracle::oracle(&jp, &objs, ti, judge_trials, seed);
-                    (r.p_success, r.p_success >= 0.8)
+                    (r.p_success, r.p_success >= 0.8, r.grasp)
                 };
                 let radius_px = {
                     let c3 = nalgebra::Point3::new(truth_c[0], truth_c[1], obj.height_m);
@@ -520,6 +542,8 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     failure: if success { None } else { failure },
                     oracle_p_success: orc_p,
                     oracle_feasible: feasible,
+                    oracle_grasp: orc_grasp,
+                    object_pose: [obj.pose.x_m, obj.pose.y_m, obj.pose.yaw_rad],
                     planning_ms,
                     centre_error_m: centre_err,
                     centre_error_mono_m,
