@@ -557,47 +557,8 @@ fn refine_regions(
             None => pol.push(Refined::default()),
         }
     }
-    // fragments of one object (several thesis contours) grow into the same region: keep the
-    // largest of regions that contain each other's centroid
-    let n = models.len();
-    let mut keep = vec![true; n];
-    let mut revert = vec![false; n];
-    let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &b| models[b].area_px.total_cmp(&models[a].area_px));
-    for (k, &i) in order.iter().enumerate() {
-        if !keep[i] {
-            continue;
-        }
-        let ci = opencv::core::Vector::<opencv::core::Point>::from_slice(&models[i].contour);
-        for &j in &order[k + 1..] {
-            if !keep[j] {
-                continue;
-            }
-            if contains_px(&ci, models[j].centroid_px)? {
-                let region_area = models[i].area_px;
-                let both_whole = thesis[i].area_px >= WHOLE_SHARE * region_area
-                    && thesis[j].area_px >= WHOLE_SHARE * region_area;
-                if !both_whole || pixel_solidity(&models[i].contour) >= MERGED_REGION_SOLIDITY {
-                    keep[j] = false;
-                } else {
-                    // a region that holds two thesis objects and is not compact has grown over
-                    // two objects side by side: both keep their thesis contours
-                    revert[i] = true;
-                    revert[j] = true;
-                }
-            }
-        }
-    }
-    for i in 0..n {
-        if revert[i] {
-            models[i] = thesis[i].clone();
-            pol[i] = Refined::default();
-        }
-    }
-    let mut it = keep.iter();
-    models.retain(|_| *it.next().unwrap_or(&true));
-    let mut it = keep.iter();
-    pol.retain(|_| *it.next().unwrap_or(&true));
+    let mut before: Vec<f64> = thesis.iter().map(|m| m.area_px).collect();
+    merge_fragments(models, &mut pol, &mut before, Some(&thesis))?;
     // a region far larger than the object's, around its centroid and no other's, in the whole-
     // image comparison with the table: the local step saw a fragment of a low-contrast object
     let regions = discover::deviating_regions(gray, models, &Default::default())?;
@@ -623,6 +584,7 @@ fn refine_regions(
             break;
         }
     }
+    let first_discovered = models.len();
     // objects the threshold missed whole
     for mut m in discover::unmodelled_objects(gray, models, cfg, &Default::default())? {
         let rp = region::RegionParams {
@@ -630,6 +592,7 @@ fn refine_regions(
             ..Default::default()
         };
         let area = m.area_px;
+        before.push(area);
         match region::object_region(gray, &m, &rp)? {
             Some(r) => {
                 let mut refined = m.clone();
@@ -648,7 +611,163 @@ fn refine_regions(
         }
         models.push(m);
     }
+    drop_shadows_of_discovered(
+        gray,
+        cam,
+        light,
+        models,
+        &mut pol,
+        &mut before,
+        first_discovered,
+    )?;
+    // a discovered object may hold thesis contours that were only its texture or print
+    merge_fragments(models, &mut pol, &mut before, None)?;
     Ok(pol)
+}
+
+/// Height of the tallest object whose cast shadow a discovered object's neighbour may be.
+const SHADOW_SEARCH_HEIGHT_M: f64 = 0.12;
+/// Band around a discovered object's top in which its visible walls lie (pixels).
+const WALL_BAND_PX: i32 = 7;
+/// Share of a neighbour's pixels inside the sweep that makes it the shadow or wall.
+const SHADOW_SHARE: f64 = 0.9;
+
+/// A bright object the thesis threshold missed is found by `discover`, but its cast shadow and its
+/// darker walls were thesis objects of their own, so they stood beside it as neighbours. A
+/// non-bright thesis object that lies (at least [`SHADOW_SHARE`] of it) in the discovered
+/// object's top swept away from the light by the shadow of a [`SHADOW_SEARCH_HEIGHT_M`] object,
+/// or in a [`WALL_BAND_PX`] band around it, and is smaller than it, is that shadow or wall.
+fn drop_shadows_of_discovered(
+    gray: &Mat,
+    cam: &Camera,
+    light: [f64; 3],
+    models: &mut Vec<ObjectModel>,
+    pol: &mut Vec<Refined>,
+    before: &mut Vec<f64>,
+    first_discovered: usize,
+) -> opencv::Result<()> {
+    use opencv::core::{self, Point, Scalar, Vector};
+    use opencv::imgproc;
+    if first_discovered >= models.len() || light[2] <= SHADOW_SEARCH_HEIGHT_M {
+        return Ok(());
+    }
+    let (w, h) = (gray.cols(), gray.rows());
+    let filled = |c: &[Point], dx: i32, dy: i32, m: &mut Mat| {
+        let moved: Vector<Point> = c.iter().map(|p| Point::new(p.x + dx, p.y + dy)).collect();
+        imgproc::fill_poly(
+            m,
+            &Vector::<Vector<Point>>::from_iter([moved]),
+            Scalar::all(255.0),
+            imgproc::LINE_8,
+            0,
+            Point::new(0, 0),
+        )
+    };
+    let mut drop = vec![false; models.len()];
+    for d in first_discovered..models.len() {
+        if !pol[d].bright() {
+            continue;
+        }
+        let Some(c) = cam.pixel_to_table(models[d].centroid_px[0], models[d].centroid_px[1], 0.0)
+        else {
+            continue;
+        };
+        let k = SHADOW_SEARCH_HEIGHT_M / (light[2] - SHADOW_SEARCH_HEIGHT_M);
+        let tip = Point3::new(c.x + (c.x - light[0]) * k, c.y + (c.y - light[1]) * k, 0.0);
+        let (Some((u0, v0)), Some((u1, v1))) = (
+            cam.table_to_pixel(&Point3::new(c.x, c.y, 0.0)),
+            cam.table_to_pixel(&tip),
+        ) else {
+            continue;
+        };
+        let len = (u1 - u0).hypot(v1 - v0);
+        let steps = (len / 2.0).ceil().max(1.0) as i32;
+        let mut sweep = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+        for s in 0..=steps {
+            let t = s as f64 / steps as f64;
+            let (dx, dy) = (
+                ((u1 - u0) * t).round() as i32,
+                ((v1 - v0) * t).round() as i32,
+            );
+            filled(&models[d].contour, dx, dy, &mut sweep)?;
+        }
+        let sweep = region::morph_rect(&sweep, imgproc::MORPH_DILATE, 2 * WALL_BAND_PX + 1)?;
+        for k in 0..first_discovered {
+            if drop[k] || pol[k].bright() || models[k].area_px >= models[d].area_px {
+                continue;
+            }
+            let mut mk = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+            filled(&models[k].contour, 0, 0, &mut mk)?;
+            let total = core::count_non_zero(&mk)?;
+            let mut inside = Mat::default();
+            core::bitwise_and(&mk, &sweep, &mut inside, &core::no_array())?;
+            if total > 0 && core::count_non_zero(&inside)? as f64 >= SHADOW_SHARE * total as f64 {
+                drop[k] = true;
+            }
+        }
+    }
+    let mut it = drop.iter();
+    models.retain(|_| !*it.next().unwrap_or(&false));
+    let mut it = drop.iter();
+    pol.retain(|_| !*it.next().unwrap_or(&false));
+    let mut it = drop.iter();
+    before.retain(|_| !*it.next().unwrap_or(&false));
+    Ok(())
+}
+
+/// Fragments of one object (several thesis contours) grow into the same region: of regions that
+/// contain each other's centroid the largest stays. `before[i]` is object i's area before its
+/// region replaced its contour: when both were already whole objects and the region is not
+/// compact, the region has grown over two objects side by side and both keep their contours
+/// (`revert`, with `thesis`).
+fn merge_fragments(
+    models: &mut Vec<ObjectModel>,
+    pol: &mut Vec<Refined>,
+    before: &mut Vec<f64>,
+    thesis: Option<&[ObjectModel]>,
+) -> opencv::Result<()> {
+    let n = models.len();
+    let mut keep = vec![true; n];
+    let mut revert = vec![false; n];
+    let mut order: Vec<usize> = (0..n).collect();
+    order.sort_by(|&a, &b| models[b].area_px.total_cmp(&models[a].area_px));
+    for (k, &i) in order.iter().enumerate() {
+        if !keep[i] {
+            continue;
+        }
+        let ci = opencv::core::Vector::<opencv::core::Point>::from_slice(&models[i].contour);
+        for &j in &order[k + 1..] {
+            if !keep[j] {
+                continue;
+            }
+            if contains_px(&ci, models[j].centroid_px)? {
+                let region_area = models[i].area_px;
+                let both_whole = before[i] >= WHOLE_SHARE * region_area
+                    && before[j] >= WHOLE_SHARE * region_area;
+                if !both_whole || pixel_solidity(&models[i].contour) >= MERGED_REGION_SOLIDITY {
+                    keep[j] = false;
+                } else {
+                    revert[i] = true;
+                    revert[j] = true;
+                }
+            }
+        }
+    }
+    if let Some(thesis) = thesis {
+        for i in 0..n {
+            if revert[i] {
+                models[i] = thesis[i].clone();
+                pol[i] = Refined::default();
+            }
+        }
+    }
+    let mut it = keep.iter();
+    models.retain(|_| *it.next().unwrap_or(&true));
+    let mut it = keep.iter();
+    pol.retain(|_| *it.next().unwrap_or(&true));
+    let mut it = keep.iter();
+    before.retain(|_| *it.next().unwrap_or(&true));
+    Ok(())
 }
 
 fn object_summary(
