@@ -90,6 +90,11 @@ pub struct GraspConfig {
     pub conservative_density_kg_m3: f64,
     /// Improved method: how far the true centre of mass may be from the silhouette centroid (m).
     pub com_uncertainty_m: f64,
+    /// Improved method: outline points this close to the extreme along the closing direction
+    /// count as touching the jaw face (metres): the estimated outline's own uncertainty, about a
+    /// pixel at the working distance. Below it a hair of the outline makes a line contact a
+    /// vertex; far above it a tapered edge passes for a line.
+    pub contact_tolerance_m: f64,
     /// Improved method: object height assumed when no second frame gives one (metres, 0 = none).
     pub prior_height_m: f64,
     /// Camera displacement between the two frames used for height from parallax (metres).
@@ -119,6 +124,7 @@ impl Default for GraspConfig {
             conservative_mass_kg: 0.15,
             conservative_density_kg_m3: 0.0,
             com_uncertainty_m: 0.005,
+            contact_tolerance_m: 0.0009,
             prior_height_m: 0.0,
             stereo_baseline_m: 0.05,
             top_k: 5,
@@ -166,6 +172,7 @@ impl GraspConfig {
             25_000.0,
         );
         c.range("com_uncertainty_m", self.com_uncertainty_m, 0.0, 0.05);
+        c.range("contact_tolerance_m", self.contact_tolerance_m, 0.0, 0.005);
         c.range("prior_height_m", self.prior_height_m, 0.0, 0.3);
         c.range_open_low("stereo_baseline_m", self.stereo_baseline_m, 0.0, 0.3);
         c.range_int("top_k", self.top_k as i64, 1, 32);

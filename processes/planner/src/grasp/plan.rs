@@ -964,6 +964,7 @@ fn improved_candidates(
         mass_kg,
         mu: jaws.friction_mu,
         com_uncertainty_m: cfg.com_uncertainty_m,
+        contact_tolerance_m: cfg.contact_tolerance_m,
     };
     // without a height the positions are less certain: widen the tolerance
     let widen = if height.is_some() { 1.0 } else { 1.5 };
@@ -1116,18 +1117,19 @@ const MIN_ASSUMED_MASS_KG: f64 = 0.02;
 /// Share of the cases in which the grip holds the lift torque (soft-finger limit, grasp-judge.md
 /// §5.1 step 7): μ over the judge's range (0.25–0.5), the contact a line or, when the jaw is
 /// turned by more than the edge tolerance (about half the time under 2° of yaw error), a vertex
-/// of pad radius, and the centre of mass at the estimated distance from the contact line or one or
-/// two uncertainties further. A grasp far from the centroid of a heavy object holds in few of
+/// of pad radius, and the centre of mass anywhere within its uncertainty of the estimated distance
+/// from the contact line. A grasp far from the centroid of a heavy object holds in few of
 /// them; the additive torsion margin alone let the positioning-error share outweigh it.
 fn torsion_hold_share(e: &Eval, jaws: &Jaws, phys: &Physics) -> f64 {
     let w = phys.mass_kg * 9.81;
     let u = phys.com_uncertainty_m;
+    // `com_distance_m` holds one uncertainty already (quality::evaluate's conservative distance)
     let d0 = (e.com_distance_m - u).max(0.0);
     let mut held = 0.0;
     let mut total = 0.0;
     for mu in [0.25, 0.3125, 0.375, 0.4375, 0.5] {
         for (r, weight) in [(e.r_eff_m, 0.55), (jaws.pad_radius_m, 0.45)] {
-            for d in [d0, (d0 - u).max(0.0), d0 + u, d0 + 2.0 * u] {
+            for d in [-u, -0.5 * u, 0.0, 0.5 * u, u].map(|t| (d0 + t).abs()) {
                 let n_req = w / (2.0 * mu) * (1.0 + (d / r.max(1e-4)).powi(2)).sqrt();
                 total += weight;
                 if n_req <= jaws.force_n {
@@ -1271,6 +1273,7 @@ mod torsion_tests {
             mass_kg: 0.3,
             mu: 0.25,
             com_uncertainty_m: 0.005,
+            contact_tolerance_m: 0.0009,
         };
         let near = torsion_hold_share(&eval_at(0.005, 0.02), &jaws, &heavy);
         let far = torsion_hold_share(&eval_at(0.045, 0.02), &jaws, &heavy);

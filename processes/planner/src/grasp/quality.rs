@@ -79,6 +79,9 @@ pub struct Physics {
     pub mass_kg: f64,
     pub mu: f64,
     pub com_uncertainty_m: f64,
+    /// Outline points this close to the extreme along the closing direction touch the jaw face
+    /// too: the estimated outline's own uncertainty (`[grasp] contact_tolerance_m`).
+    pub contact_tolerance_m: f64,
 }
 
 /// The evaluation of one grasp.
@@ -191,7 +194,7 @@ pub fn evaluate(
     }
     // (no TOO_FLAT prediction: an estimated height near zero is too uncertain to reject on)
     // contacts: the extreme points along ±a of the strip polygon
-    let tol = 0.0007;
+    let tol = phys.contact_tolerance_m;
     let contact = |s_ext: f64| {
         let mut lo = f64::INFINITY;
         let mut hi = f64::NEG_INFINITY;
@@ -269,6 +272,7 @@ mod tests {
             mass_kg: 0.1,
             mu: 0.3,
             com_uncertainty_m: 0.0,
+            contact_tolerance_m: 0.0009,
         };
         let e = evaluate(
             &scene,
@@ -311,6 +315,55 @@ mod tests {
     }
 
     #[test]
+    fn a_hair_on_the_estimated_edge_within_the_contact_tolerance_is_still_a_line_contact() {
+        // a 0.10 × 0.04 box whose upper long edge carries a 0.8 mm bump, 1.5 mm wide: an
+        // estimated outline's hair where the real edge is straight
+        let poly: Vec<P2> = vec![
+            [-0.05, -0.02],
+            [0.05, -0.02],
+            [0.05, 0.02],
+            [0.0025, 0.02],
+            [0.0025, 0.0208],
+            [0.001, 0.0208],
+            [0.001, 0.02],
+            [-0.05, 0.02],
+        ];
+        let scene = Scene {
+            poly: &poly,
+            com: [0.0, 0.0],
+            height_m: Some(0.03),
+            others: &[],
+            in_view: &always,
+        };
+        let phys = |tol: f64| Physics {
+            mass_kg: 0.1,
+            mu: 0.4,
+            com_uncertainty_m: 0.0,
+            contact_tolerance_m: tol,
+        };
+        let across = std::f64::consts::FRAC_PI_2;
+        let e = evaluate(
+            &scene,
+            &Jaws::default(),
+            &phys(0.0009),
+            [0.0, 0.0],
+            across,
+            None,
+        );
+        assert!(e.contact_length_m > 0.019, "line contact: {e:?}");
+        let e = evaluate(
+            &scene,
+            &Jaws::default(),
+            &phys(0.0005),
+            [0.0, 0.0],
+            across,
+            None,
+        );
+        assert!(e.contact_length_m < 0.002, "the bump alone touches: {e:?}");
+        assert!((e.r_eff_m - Jaws::default().pad_radius_m).abs() < 1e-9);
+    }
+
+    #[test]
     fn neighbour_in_the_jaw_path_collides() {
         let poly = block();
         let others = vec![geom::rect([0.0, 0.025], [1.0, 0.0], 0.02, 0.004)];
@@ -325,6 +378,7 @@ mod tests {
             mass_kg: 0.1,
             mu: 0.3,
             com_uncertainty_m: 0.0,
+            contact_tolerance_m: 0.0009,
         };
         let e = evaluate(
             &scene,
@@ -352,6 +406,7 @@ mod tests {
             mass_kg: 0.05,
             mu: 0.25,
             com_uncertainty_m: 0.0,
+            contact_tolerance_m: 0.0009,
         };
         let e = evaluate(&scene, &Jaws::default(), &phys, [0.0, 0.0], 0.9, None);
         assert_eq!(e.outcome, Predicted::SlipYaw, "{e:?}");
