@@ -584,6 +584,7 @@ fn refine_regions(
             break;
         }
     }
+    attach_smooth_tops(gray, cam, models, &mut pol)?;
     let first_discovered = models.len();
     // objects the threshold missed whole
     for mut m in discover::unmodelled_objects(gray, models, cfg, &Default::default())? {
@@ -623,6 +624,97 @@ fn refine_regions(
     // a discovered object may hold thesis contours that were only its texture or print
     merge_fragments(models, &mut pol, &mut before, None)?;
     Ok(pol)
+}
+
+/// A smooth surface this close to an object's region belongs to it (pixels) …
+const TOP_TOUCH_PX: i32 = 12;
+/// … when it is at least this share of the region's area.
+const MIN_TOP_SHARE: f64 = 0.5;
+
+/// A dull object's top may differ from a textured table only by lacking its grain: the thesis
+/// threshold and the region step then see the object's dark wall and shadow alone. A smooth
+/// surface (`discover::smooth_surfaces`) that touches exactly one non-bright object's region, on
+/// the side away from the camera's nadir (a higher face images further from it than the wall
+/// below it), is that object's top: its region becomes the top, a top-only region like a bright
+/// object's, which the stereo height projects without walls or shadow.
+fn attach_smooth_tops(
+    gray: &Mat,
+    cam: &Camera,
+    models: &mut [ObjectModel],
+    pol: &mut [Refined],
+) -> opencv::Result<()> {
+    use opencv::core::{self, Point, Scalar, Vector};
+    use opencv::imgproc;
+    if models.is_empty() {
+        return Ok(());
+    }
+    let tops = discover::smooth_surfaces(gray, models, &Default::default())?;
+    if tops.is_empty() {
+        return Ok(());
+    }
+    let e = cam.centre_table;
+    let Some(nadir) = cam.table_to_pixel(&Point3::new(e.x, e.y, 0.0)) else {
+        return Ok(());
+    };
+    let (w, h) = (gray.cols(), gray.rows());
+    let fill = |c: &[Point]| -> opencv::Result<Mat> {
+        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+        imgproc::fill_poly(
+            &mut m,
+            &Vector::<Vector<Point>>::from_iter([Vector::<Point>::from_slice(c)]),
+            Scalar::all(255.0),
+            imgproc::LINE_8,
+            0,
+            Point::new(0, 0),
+        )?;
+        Ok(m)
+    };
+    let near: Vec<Mat> = models
+        .iter()
+        .map(|m| {
+            region::morph_rect(
+                &fill(&m.contour)?,
+                imgproc::MORPH_DILATE,
+                2 * TOP_TOUCH_PX + 1,
+            )
+        })
+        .collect::<opencv::Result<_>>()?;
+    let mut taken = vec![false; models.len()];
+    for top in tops {
+        let tm = fill(&top)?;
+        let mut touching = Vec::new();
+        for (i, n) in near.iter().enumerate() {
+            let mut both = Mat::default();
+            core::bitwise_and(&tm, n, &mut both, &core::no_array())?;
+            if core::count_non_zero(&both)? > 0 {
+                touching.push(i);
+            }
+        }
+        let [i] = touching[..] else {
+            continue;
+        };
+        if taken[i] || pol[i].bright() {
+            continue;
+        }
+        let cv = Vector::<Point>::from_slice(&top);
+        let mo = imgproc::moments(&cv, false)?;
+        if mo.m00 < MIN_TOP_SHARE * models[i].area_px {
+            continue;
+        }
+        let tc = [mo.m10 / mo.m00, mo.m01 / mo.m00];
+        let oc = models[i].centroid_px;
+        let outward = (tc[0] - oc[0]) * (oc[0] - nadir.0) + (tc[1] - oc[1]) * (oc[1] - nadir.1);
+        if outward <= 0.0 {
+            continue;
+        }
+        region::apply(&mut models[i], top)?;
+        pol[i] = Refined {
+            polarity: Some(region::Polarity::Bright),
+            shadow_removed: false,
+        };
+        taken[i] = true;
+    }
+    Ok(())
 }
 
 /// Height of the tallest object whose cast shadow a discovered object's neighbour may be.

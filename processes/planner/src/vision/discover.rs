@@ -200,6 +200,141 @@ pub fn deviating_regions(
     Ok(contours.iter().map(|c| c.to_vec()).collect())
 }
 
+/// Local texture energy: the squared gradient of the frame blurred with σ = 1.1 px (against the
+/// pixel noise), averaged over [`ENERGY_BOX_PX`]².
+fn texture_energy(gray: &Mat) -> opencv::Result<Mat> {
+    let mut g = Mat::default();
+    gray.convert_to(&mut g, core::CV_32F, 1.0, 0.0)?;
+    let mut f = Mat::default();
+    imgproc::gaussian_blur(
+        &g,
+        &mut f,
+        Size::new(0, 0),
+        1.1,
+        1.1,
+        core::BORDER_REPLICATE,
+    )?;
+    let (mut gx, mut gy) = (Mat::default(), Mat::default());
+    imgproc::sobel(
+        &f,
+        &mut gx,
+        core::CV_32F,
+        1,
+        0,
+        3,
+        1.0,
+        0.0,
+        core::BORDER_REPLICATE,
+    )?;
+    imgproc::sobel(
+        &f,
+        &mut gy,
+        core::CV_32F,
+        0,
+        1,
+        3,
+        1.0,
+        0.0,
+        core::BORDER_REPLICATE,
+    )?;
+    let (mut gx2, mut gy2, mut sum) = (Mat::default(), Mat::default(), Mat::default());
+    core::multiply(&gx, &gx, &mut gx2, 1.0, -1)?;
+    core::multiply(&gy, &gy, &mut gy2, 1.0, -1)?;
+    core::add(&gx2, &gy2, &mut sum, &core::no_array(), -1)?;
+    let mut e = Mat::default();
+    imgproc::blur(
+        &sum,
+        &mut e,
+        Size::new(ENERGY_BOX_PX, ENERGY_BOX_PX),
+        Point::new(-1, -1),
+        core::BORDER_REPLICATE,
+    )?;
+    Ok(e)
+}
+
+/// Window of the texture energy (pixels).
+const ENERGY_BOX_PX: i32 = 15;
+/// Below this share of the table's median texture energy a surface is smooth …
+const SMOOTH_ENERGY_RATIO: f32 = 0.2;
+/// … and the table must be this much more textured than a smooth surface's noise floor for the
+/// cue to mean anything (median energy, grey levels² per pixel²).
+const MIN_TABLE_ENERGY: f32 = 4.0;
+
+/// Smooth surfaces on a textured table: outer contours of the components, outside the known
+/// objects, whose texture energy is below [`SMOOTH_ENERGY_RATIO`] of the table's median and which
+/// are not darker than the table (a shadow keeps the grain, only dimmed; a dark smooth region is
+/// an object the threshold already sees). Grown by half the energy window, which the strong edge
+/// of an object's wall eats. A low-contrast, untextured object top (a dull red box on light wood)
+/// differs from the table in nothing else. Larger first.
+pub fn smooth_surfaces(
+    gray: &Mat,
+    known: &[ObjectModel],
+    p: &DiscoverParams,
+) -> opencv::Result<Vec<Vec<Point>>> {
+    let (w, h) = (gray.cols(), gray.rows());
+    let (smooth, known_mask, surf) = table_and_known(gray, known, p)?;
+    let Some(surf) = surf else {
+        return Ok(Vec::new());
+    };
+    let energy = texture_energy(gray)?;
+    let ed = energy.data_typed::<f32>()?;
+    let kd = known_mask.data_bytes()?;
+    let mut table: Vec<f32> = (0..ed.len())
+        .step_by(p.sample_step)
+        .filter(|&i| kd[i] == 0)
+        .map(|i| ed[i])
+        .collect();
+    if table.len() < 100 {
+        return Ok(Vec::new());
+    }
+    let mid = table.len() / 2;
+    let median = *table.select_nth_unstable_by(mid, f32::total_cmp).1;
+    if median < MIN_TABLE_ENERGY {
+        return Ok(Vec::new());
+    }
+    let cut = median * SMOOTH_ENERGY_RATIO;
+    let mut mask = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    {
+        let sd = smooth.data_bytes()?;
+        let md = mask.data_bytes_mut()?;
+        for r in 0..h {
+            for c in 0..w {
+                let i = (r * w + c) as usize;
+                if kd[i] != 0 || ed[i] >= cut {
+                    continue;
+                }
+                let t = surf.at(c as f64, r as f64);
+                let thr = (p.sigma_k * surf.sigma).max(p.min_contrast * t.max(1.0));
+                if sd[i] as f64 >= t - thr {
+                    md[i] = 255;
+                }
+            }
+        }
+    }
+    let grown = morph_rect(
+        &open_close(&mask)?,
+        imgproc::MORPH_DILATE,
+        ENERGY_BOX_PX / 2 * 2 - 1,
+    )?;
+    let mut contours: Vector<Vector<Point>> = Vector::new();
+    imgproc::find_contours(
+        &grown,
+        &mut contours,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        Point::new(0, 0),
+    )?;
+    let mut out: Vec<(f64, Vec<Point>)> = Vec::new();
+    for c in contours.iter() {
+        let a = imgproc::contour_area(&c, false)?;
+        if a >= p.min_area_px {
+            out.push((a, c.to_vec()));
+        }
+    }
+    out.sort_by(|a, b| b.0.total_cmp(&a.0));
+    Ok(out.into_iter().map(|(_, c)| c).collect())
+}
+
 /// Specks removed (open 3 × 3), gaps bridged (close 9 × 9).
 fn open_close(mask: &Mat) -> opencv::Result<Mat> {
     morph_rect(
@@ -401,6 +536,51 @@ mod tests {
             .unwrap()
             .is_empty(),
             "the grain alone is no object"
+        );
+    }
+
+    #[test]
+    fn a_smooth_top_as_bright_as_the_textured_table_is_a_smooth_surface_and_a_dark_one_is_not() {
+        // at 130–190 the table is about 150–158 grey; the top differs only by lacking the grain
+        let img = table(&[((130, 80, 190, 140), 155.0), ((30, 150, 90, 200), 70.0)]);
+        let found = smooth_surfaces(&img, &[], &DiscoverParams::default()).unwrap();
+        assert_eq!(found.len(), 1, "{} surfaces", found.len());
+        let cv = Vector::<Point>::from_slice(&found[0]);
+        let b = imgproc::bounding_rect(&cv).unwrap();
+        for (got, want) in [
+            (b.x, 130),
+            (b.y, 80),
+            (b.x + b.width, 190),
+            (b.y + b.height, 140),
+        ] {
+            assert!((got - want).abs() <= 8, "bounds {b:?}");
+        }
+        // a known object's pixels are not searched
+        let known = [model_of_rect(130, 80, 190, 140)];
+        assert!(
+            smooth_surfaces(&img, &known, &DiscoverParams::default())
+                .unwrap()
+                .is_empty()
+        );
+    }
+
+    #[test]
+    fn an_untextured_table_has_no_smooth_surfaces() {
+        let mut img =
+            Mat::new_rows_cols_with_default(240, 320, core::CV_8UC1, Scalar::all(150.0)).unwrap();
+        imgproc::rectangle(
+            &mut img,
+            core::Rect::new(130, 80, 60, 60),
+            Scalar::all(152.0),
+            -1,
+            imgproc::LINE_8,
+            0,
+        )
+        .unwrap();
+        assert!(
+            smooth_surfaces(&img, &[], &DiscoverParams::default())
+                .unwrap()
+                .is_empty()
         );
     }
 
