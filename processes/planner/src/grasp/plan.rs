@@ -3,9 +3,11 @@
 //!
 //! The `improved` method, in order:
 //! 1. the thesis contours become regions against the table (`vision::region`): fragments of one
-//!    object are merged, two objects grown together are not (`MERGED_REGION_SOLIDITY`), and
-//!    objects the threshold missed whole are found against a whole-image table model
-//!    (`vision::discover`);
+//!    object are merged, two objects grown together are not (`MERGED_REGION_SOLIDITY`); a
+//!    region that was a fragment grows to the object's whole extent in a whole-image table model
+//!    (`vision::discover`); a dull top that only lacks the table's grain joins the wall the
+//!    threshold saw (`attach_smooth_tops`); objects the threshold missed whole are found against
+//!    the table model, and the thesis contours of their print, shadow and walls merge into them;
 //! 2. heights from the second frame (`footprint::stereo_height`; dark silhouettes, which hold their
 //!    walls, compare the two views' prism footprints);
 //! 3. footprints on the table at that height, the walls removed, and a dark object's cast shadow

@@ -8,6 +8,9 @@
 //! robust (iterated with a 2.5σ cut), so objects are its outliers. Pixels that differ from it by
 //! more than the texture allows, outside the objects already modelled, are objects too. A dark
 //! component right beside a modelled object is taken for its cast shadow and dropped.
+//!
+//! On a textured table a dull, untextured object top may not differ in brightness at all, only in
+//! lacking the grain: [`smooth_surfaces`] finds it by its local texture energy.
 
 use super::model::{self, ObjectModel};
 use super::region::{median, morph_rect};
