@@ -264,7 +264,7 @@ const SMOOTH_ENERGY_RATIO: f32 = 0.2;
 const MIN_TABLE_ENERGY: f32 = 4.0;
 
 /// Smooth surfaces on a textured table: outer contours of the components, outside the known
-/// objects, whose texture energy is below [`SMOOTH_ENERGY_RATIO`] of the table's median and which
+/// objects, whose texture energy is below `SMOOTH_ENERGY_RATIO` (0.2) of the table's median and which
 /// are not darker than the table (a shadow keeps the grain, only dimmed; a dark smooth region is
 /// an object the threshold already sees). Grown by half the energy window, which the strong edge
 /// of an object's wall eats. A low-contrast, untextured object top (a dull red box on light wood)
