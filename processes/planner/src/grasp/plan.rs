@@ -671,24 +671,20 @@ fn attach_smooth_tops(
         )?;
         Ok(m)
     };
-    let near: Vec<Mat> = models
-        .iter()
-        .map(|m| {
-            region::morph_rect(
-                &fill(&m.contour)?,
-                imgproc::MORPH_DILATE,
-                2 * TOP_TOUCH_PX + 1,
-            )
-        })
-        .collect::<opencv::Result<_>>()?;
     let mut taken = vec![false; models.len()];
     for top in tops {
-        let tm = fill(&top)?;
+        // the top grown by the touching distance; a region touches it when its outline enters it
+        let grown = region::morph_rect(&fill(&top)?, imgproc::MORPH_DILATE, 2 * TOP_TOUCH_PX + 1)?;
         let mut touching = Vec::new();
-        for (i, n) in near.iter().enumerate() {
-            let mut both = Mat::default();
-            core::bitwise_and(&tm, n, &mut both, &core::no_array())?;
-            if core::count_non_zero(&both)? > 0 {
+        for (i, m) in models.iter().enumerate() {
+            let mut hit = false;
+            for p in &m.contour {
+                if *grown.at_2d::<u8>(p.y, p.x)? != 0 {
+                    hit = true;
+                    break;
+                }
+            }
+            if hit {
                 touching.push(i);
             }
         }
