@@ -797,6 +797,20 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
         "Wall time {:.0} s. Frames in `frames/`, overlays in `overlays/`, chart `successes.svg`.",
         s.wall_time_s
     )?;
+    if out.join("camera.json").exists() {
+        writeln!(
+            md,
+            "\nTo plan trial T of scenario S again: `planner grasp --image frames/S-tTT.png \
+             --camera-pose camera.json{} --method {} --out DIR`; its true object poses are the \
+             trials' `object_pose` in `report.json` (for `robot-sim judge`).",
+            if out.join("camera2.json").exists() && r.method == "improved" {
+                " --image2 frames/S-tTT-b.png --camera-pose2 camera2.json"
+            } else {
+                ""
+            },
+            r.method
+        )?;
+    }
     if !r.skipped.is_empty() {
         writeln!(md, "\nSkipped (dataset missing): {}", r.skipped.join(", "))?;
     }
