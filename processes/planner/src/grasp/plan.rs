@@ -796,13 +796,17 @@ fn drop_shadows_of_discovered(
             }
         }
     }
-    let mut it = drop.iter();
-    models.retain(|_| !*it.next().unwrap_or(&false));
-    let mut it = drop.iter();
-    pol.retain(|_| !*it.next().unwrap_or(&false));
-    let mut it = drop.iter();
-    before.retain(|_| !*it.next().unwrap_or(&false));
+    let keep: Vec<bool> = drop.iter().map(|d| !d).collect();
+    retain_where(models, &keep);
+    retain_where(pol, &keep);
+    retain_where(before, &keep);
     Ok(())
+}
+
+/// Keeps the elements whose flag in `keep` is set (the parallel per-object vectors).
+fn retain_where<T>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut it = keep.iter();
+    v.retain(|_| *it.next().unwrap_or(&true));
 }
 
 /// Fragments of one object (several thesis contours) grow into the same region: of regions that
@@ -851,12 +855,9 @@ fn merge_fragments(
             }
         }
     }
-    let mut it = keep.iter();
-    models.retain(|_| *it.next().unwrap_or(&true));
-    let mut it = keep.iter();
-    pol.retain(|_| *it.next().unwrap_or(&true));
-    let mut it = keep.iter();
-    before.retain(|_| *it.next().unwrap_or(&true));
+    retain_where(models, &keep);
+    retain_where(pol, &keep);
+    retain_where(before, &keep);
     Ok(())
 }
 
