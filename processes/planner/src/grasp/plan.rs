@@ -645,7 +645,7 @@ fn attach_smooth_tops(
     models: &mut [ObjectModel],
     pol: &mut [Refined],
 ) -> opencv::Result<()> {
-    use opencv::core::{self, Point, Scalar, Vector};
+    use opencv::core::{Point, Vector};
     use opencv::imgproc;
     if models.is_empty() {
         return Ok(());
@@ -659,22 +659,14 @@ fn attach_smooth_tops(
         return Ok(());
     };
     let (w, h) = (gray.cols(), gray.rows());
-    let fill = |c: &[Point]| -> opencv::Result<Mat> {
-        let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
-        imgproc::fill_poly(
-            &mut m,
-            &Vector::<Vector<Point>>::from_iter([Vector::<Point>::from_slice(c)]),
-            Scalar::all(255.0),
-            imgproc::LINE_8,
-            0,
-            Point::new(0, 0),
-        )?;
-        Ok(m)
-    };
     let mut taken = vec![false; models.len()];
     for top in tops {
         // the top grown by the touching distance; a region touches it when its outline enters it
-        let grown = region::morph_rect(&fill(&top)?, imgproc::MORPH_DILATE, 2 * TOP_TOUCH_PX + 1)?;
+        let grown = region::morph_rect(
+            &region::filled_mask(w, h, &top)?,
+            imgproc::MORPH_DILATE,
+            2 * TOP_TOUCH_PX + 1,
+        )?;
         let mut touching = Vec::new();
         for (i, m) in models.iter().enumerate() {
             let mut hit = false;
@@ -736,23 +728,12 @@ fn drop_shadows_of_discovered(
     before: &mut Vec<f64>,
     first_discovered: usize,
 ) -> opencv::Result<()> {
-    use opencv::core::{self, Point, Scalar, Vector};
+    use opencv::core::{self, Point, Scalar};
     use opencv::imgproc;
     if first_discovered >= models.len() || light[2] <= SHADOW_SEARCH_HEIGHT_M {
         return Ok(());
     }
     let (w, h) = (gray.cols(), gray.rows());
-    let filled = |c: &[Point], dx: i32, dy: i32, m: &mut Mat| {
-        let moved: Vector<Point> = c.iter().map(|p| Point::new(p.x + dx, p.y + dy)).collect();
-        imgproc::fill_poly(
-            m,
-            &Vector::<Vector<Point>>::from_iter([moved]),
-            Scalar::all(255.0),
-            imgproc::LINE_8,
-            0,
-            Point::new(0, 0),
-        )
-    };
     let mut drop = vec![false; models.len()];
     for d in first_discovered..models.len() {
         if !pol[d].bright() {
@@ -779,15 +760,14 @@ fn drop_shadows_of_discovered(
                 ((u1 - u0) * t).round() as i32,
                 ((v1 - v0) * t).round() as i32,
             );
-            filled(&models[d].contour, dx, dy, &mut sweep)?;
+            region::fill_contour(&mut sweep, &models[d].contour, Point::new(dx, dy))?;
         }
         let sweep = region::morph_rect(&sweep, imgproc::MORPH_DILATE, 2 * WALL_BAND_PX + 1)?;
         for k in 0..first_discovered {
             if drop[k] || pol[k].bright() || models[k].area_px >= models[d].area_px {
                 continue;
             }
-            let mut mk = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
-            filled(&models[k].contour, 0, 0, &mut mk)?;
+            let mk = region::filled_mask(w, h, &models[k].contour)?;
             let total = core::count_non_zero(&mk)?;
             let mut inside = Mat::default();
             core::bitwise_and(&mk, &sweep, &mut inside, &core::no_array())?;

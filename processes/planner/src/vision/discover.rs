@@ -13,7 +13,7 @@
 //! lacking the grain: [`smooth_surfaces`] finds it by its local texture energy.
 
 use super::model::{self, ObjectModel};
-use super::region::{median, morph_rect};
+use super::region::{filled_mask, median, morph_rect};
 use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -424,15 +424,7 @@ pub fn unmodelled_objects(
     let mut out = Vec::new();
     for m in found {
         let (mut n, mut nb, mut near) = (0usize, 0usize, false);
-        let mut single = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
-        imgproc::fill_poly(
-            &mut single,
-            &Vector::<Vector<Point>>::from_iter([Vector::<Point>::from_slice(&m.contour)]),
-            Scalar::all(255.0),
-            imgproc::LINE_8,
-            0,
-            Point::new(0, 0),
-        )?;
+        let single = filled_mask(w, h, &m.contour)?;
         let b = m.bbox;
         for r in b.y..b.y + b.height {
             let srow = single.at_row::<u8>(r)?;

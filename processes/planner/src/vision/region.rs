@@ -145,6 +145,25 @@ fn table_model(gray: &Mat, roi: Rect, ring: i32) -> opencv::Result<Option<([f64;
 
 /// `op` (`MORPH_OPEN`, `MORPH_CLOSE`, `MORPH_DILATE`, …) with a `k × k` square, the image's outside
 /// counting as background.
+/// Fills the contour, moved by `offset`, into the 8-bit mask `m` (255).
+pub(crate) fn fill_contour(m: &mut Mat, contour: &[Point], offset: Point) -> opencv::Result<()> {
+    imgproc::fill_poly(
+        m,
+        &Vector::<Vector<Point>>::from_iter([Vector::<Point>::from_slice(contour)]),
+        Scalar::all(255.0),
+        imgproc::LINE_8,
+        0,
+        offset,
+    )
+}
+
+/// A `w` × `h` 8-bit mask of the filled contour.
+pub(crate) fn filled_mask(w: i32, h: i32, contour: &[Point]) -> opencv::Result<Mat> {
+    let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(0.0))?;
+    fill_contour(&mut m, contour, Point::new(0, 0))?;
+    Ok(m)
+}
+
 pub(crate) fn morph_rect(src: &Mat, op: i32, k: i32) -> opencv::Result<Mat> {
     let kernel =
         imgproc::get_structuring_element(imgproc::MORPH_RECT, Size::new(k, k), Point::new(-1, -1))?;
