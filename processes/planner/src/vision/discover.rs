@@ -13,7 +13,7 @@
 //! lacking the grain: [`smooth_surfaces`] finds it by its local texture energy.
 
 use super::model::{self, ObjectModel};
-use super::region::{filled_mask, median, morph_rect};
+use super::region::{external_contours, filled_mask, median, morph_rect};
 use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
@@ -192,14 +192,7 @@ pub fn deviating_regions(
     };
     let (any, _) = deviations(&smooth, &surf, p, None)?;
     let closed = open_close(&any)?;
-    let mut contours: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &closed,
-        &mut contours,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_NONE,
-        Point::new(0, 0),
-    )?;
+    let contours = external_contours(&closed, Point::new(0, 0))?;
     Ok(contours.iter().map(|c| c.to_vec()).collect())
 }
 
@@ -319,14 +312,7 @@ pub fn smooth_surfaces(
         imgproc::MORPH_DILATE,
         ENERGY_BOX_PX / 2 * 2 - 1,
     )?;
-    let mut contours: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &grown,
-        &mut contours,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_NONE,
-        Point::new(0, 0),
-    )?;
+    let contours = external_contours(&grown, Point::new(0, 0))?;
     let mut out: Vec<(f64, Vec<Point>)> = Vec::new();
     for c in contours.iter() {
         let a = imgproc::contour_area(&c, false)?;
@@ -402,14 +388,7 @@ pub fn unmodelled_objects(
     // deviating pixels outside the known objects; each remembers its sign
     let (any, bright) = deviations(&smooth, &surf, p, Some(&known_mask))?;
     let closed = open_close(&any)?;
-    let mut contours: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &closed,
-        &mut contours,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_NONE,
-        Point::new(0, 0),
-    )?;
+    let contours = external_contours(&closed, Point::new(0, 0))?;
     let area_cfg = GraspConfig {
         min_object_area_px: cfg.min_object_area_px.max(p.min_area_px),
         ..cfg.clone()

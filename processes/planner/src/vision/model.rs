@@ -261,14 +261,7 @@ pub fn model_objects_opencv(
         imgproc::morphology_default_border_value()?,
     )?;
     let t2 = Instant::now();
-    let mut contours: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &closed,
-        &mut contours,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_NONE,
-        Point::new(0, 0),
-    )?;
+    let contours = super::region::external_contours(&closed, Point::new(0, 0))?;
     let t3 = Instant::now();
     let (w, h) = (gray.cols(), gray.rows());
     let max_area = cfg.max_object_area_frac * (w as f64) * (h as f64);
@@ -504,14 +497,7 @@ pub fn shadowless_contour(gray: &Mat, obj: &ObjectModel) -> opencv::Result<Optio
         core::BORDER_CONSTANT,
         imgproc::morphology_default_border_value()?,
     )?;
-    let mut out: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &closed,
-        &mut out,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_NONE,
-        Point::new(x0, y0),
-    )?;
+    let out = super::region::external_contours(&closed, Point::new(x0, y0))?;
     let mut best: Option<(f64, Vector<Point>)> = None;
     for c in out.iter() {
         let a = imgproc::contour_area(&c, false)?;

@@ -145,6 +145,22 @@ fn table_model(gray: &Mat, roi: Rect, ring: i32) -> opencv::Result<Option<([f64;
 
 /// `op` (`MORPH_OPEN`, `MORPH_CLOSE`, `MORPH_DILATE`, …) with a `k × k` square, the image's outside
 /// counting as background.
+/// The external contours of a binary mask, every pixel, moved by `offset`.
+pub(crate) fn external_contours(
+    mask: &Mat,
+    offset: Point,
+) -> opencv::Result<Vector<Vector<Point>>> {
+    let mut cs: Vector<Vector<Point>> = Vector::new();
+    imgproc::find_contours(
+        mask,
+        &mut cs,
+        imgproc::RETR_EXTERNAL,
+        imgproc::CHAIN_APPROX_NONE,
+        offset,
+    )?;
+    Ok(cs)
+}
+
 /// Fills the contour, moved by `offset`, into the 8-bit mask `m` (255).
 pub(crate) fn fill_contour(m: &mut Mat, contour: &[Point], offset: Point) -> opencv::Result<()> {
     imgproc::fill_poly(
@@ -184,14 +200,7 @@ pub(crate) fn morph_rect(src: &Mat, op: i32, k: i32) -> opencv::Result<Mat> {
 /// Closes a binary mask 5×5 and returns the external contours (offset to image coordinates).
 fn outer_contours(mask: &Mat, offset: Point) -> opencv::Result<Vec<(f64, Vec<Point>)>> {
     let closed = morph_rect(mask, imgproc::MORPH_CLOSE, 5)?;
-    let mut cs: Vector<Vector<Point>> = Vector::new();
-    imgproc::find_contours(
-        &closed,
-        &mut cs,
-        imgproc::RETR_EXTERNAL,
-        imgproc::CHAIN_APPROX_NONE,
-        offset,
-    )?;
+    let cs = external_contours(&closed, offset)?;
     let mut out = Vec::new();
     for c in cs.iter() {
         let a = imgproc::contour_area(&c, false)?;
