@@ -12,4 +12,7 @@ pub mod pg70;
 pub mod place;
 pub mod services;
 pub mod state;
+pub mod stop;
+pub mod supervisor;
+pub mod text;
 pub mod trajectory;

@@ -61,7 +61,9 @@ pub mod stop_cause {
     pub const REPLACED: u32 = 10;
 }
 
-/// Latched fault bits (`faults`); cleared by a `Stop` command or a new accepted trajectory.
+/// Latched fault bits (`faults`). `AckFaults` on `robot/stop` clears them all; a new accepted
+/// trajectory clears the motion-outcome bits (`COMMAND_EXPIRED`, `GUARD`, `QUALITY_BAD`) but never
+/// `STOP_REQUESTED`.
 pub mod fault {
     /// A command was rejected.
     pub const COMMAND_REJECTED: u32 = 1 << 0;
@@ -81,6 +83,8 @@ pub mod fault {
     pub const QUEUE_FULL: u32 = 1 << 7;
     /// Drives off or drive error while commanding.
     pub const DRIVES: u32 = 1 << 8;
+    /// A `Stop` arrived on `robot/stop`: new trajectories are rejected until `AckFaults`.
+    pub const STOP_REQUESTED: u32 = 1 << 9;
 }
 
 /// Compact cycle statistics (since servo start).

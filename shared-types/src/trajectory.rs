@@ -236,11 +236,13 @@ pub enum RejectReason {
     BadGuard = 15,
     /// A command id of 0.
     BadId = 16,
+    /// A `Stop` from `robot/stop` is latched: nothing moves until an `AckFaults`.
+    StopLatched = 17,
 }
 
 impl RejectReason {
     /// Every reason, for tables and tests.
-    pub const ALL: [RejectReason; 16] = [
+    pub const ALL: [RejectReason; 17] = [
         Self::UnknownKind,
         Self::TooFewKnots,
         Self::TooManyKnots,
@@ -257,6 +259,7 @@ impl RejectReason {
         Self::NotCommanding,
         Self::BadGuard,
         Self::BadId,
+        Self::StopLatched,
     ];
     /// Wire code.
     pub fn code(self) -> u32 {
@@ -285,6 +288,7 @@ impl RejectReason {
             Self::NotCommanding => "not_commanding",
             Self::BadGuard => "bad_guard",
             Self::BadId => "bad_id",
+            Self::StopLatched => "stop_latched",
         }
     }
 }
