@@ -133,27 +133,8 @@ fn main() -> Result<()> {
             })?;
             println!("{}", serde_json::to_string(&report)?);
         }
-        Cmd::Run {
-            config,
-            scenario,
-            out,
-            prefix,
-            method,
-            max_objects,
-            ledger,
-            single_frame,
-        } => {
-            let report = supervisor::app::run(&supervisor::app::RunOptions {
-                config,
-                scenario,
-                out,
-                prefix,
-                method,
-                max_objects,
-                ledger,
-                stereo: !single_frame,
-            })?;
-            println!("{}", serde_json::to_string(&report)?);
+        Cmd::Run { .. } => {
+            anyhow::bail!("supervisor run is being moved onto the state machine");
         }
         Cmd::IkBench {
             config,

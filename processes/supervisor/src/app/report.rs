@@ -11,13 +11,54 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use super::ledger::LedgerEntry;
-use crate::motion::bench::Sample;
+use super::machine::{Failure, RunRecord};
+use crate::motion::execute::Sample;
+
+/// The timeline lane of a phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PhaseKind {
+    /// Looking and planning (robot time stands still in lockstep).
+    LookPlan,
+    /// The PG70 moves.
+    Gripper,
+    /// The arm moves.
+    Motion,
+    /// Waiting for the person at the handover.
+    Handover,
+    /// Waiting for an operator (paused, stopping, faulted).
+    Operator,
+}
+
+/// How an attempt on the table ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum AttemptOutcome {
+    /// Under way.
+    Started,
+    /// Placed on the tray.
+    Placed,
+    /// A step failed.
+    Failed(Failure),
+}
+
+impl std::fmt::Display for AttemptOutcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Started => write!(f, "started"),
+            Self::Placed => write!(f, "placed"),
+            Self::Failed(x) => write!(f, "{}", x.name()),
+        }
+    }
+}
 
 /// One phase of the state machine.
 #[derive(Debug, Clone, Serialize)]
 pub struct Phase {
-    /// What the supervisor did.
+    /// The state.
     pub name: String,
+    /// Its lane.
+    pub kind: PhaseKind,
     /// The object it concerned (index into `objects`).
     pub object: Option<usize>,
     /// Robot time, s.
@@ -51,8 +92,12 @@ pub struct ObjectRow {
     pub rotated: bool,
     /// Jaw opening when they closed on the object (0 if they did not).
     pub grip_width_m: f64,
-    /// "placed", or why not.
-    pub outcome: String,
+    /// How it ended.
+    pub outcome: AttemptOutcome,
+    /// Why, in words (failures).
+    pub detail: String,
+    /// Why unpacking it failed, if it did.
+    pub unpack_failure: Option<Failure>,
     /// The ledger entry of a placed object.
     pub ledger_id: Option<u64>,
     /// Handed to the person.
@@ -85,7 +130,9 @@ impl ObjectRow {
             slot_m: [p.x_m, p.y_m, p.w_m, p.h_m],
             rotated: p.rotated != 0,
             grip_width_m: 0.0,
-            outcome: "started".into(),
+            outcome: AttemptOutcome::Started,
+            detail: String::new(),
+            unpack_failure: None,
             ledger_id: None,
             handed_over: false,
             overlay: String::new(),
@@ -113,44 +160,52 @@ pub struct RunReport {
     pub speed_overrides: u64,
     /// Why picking stopped.
     pub stop_reason: String,
+    /// How the run ended.
+    pub run_end: super::machine::RunEnd,
+    /// Failed attempts and steps by outcome.
+    pub failures: std::collections::BTreeMap<String, u32>,
     pub objects: Vec<ObjectRow>,
     pub phases: Vec<Phase>,
 }
 
 impl RunReport {
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        scenario: &Path,
-        method: &str,
-        objects: Vec<ObjectRow>,
-        phases: Vec<Phase>,
-        total_robot_s: f64,
-        wall_s: f64,
-        servo_rejections: u64,
-        speed_overrides: u64,
-        left_on_tray: usize,
-        stop_reason: String,
-    ) -> Self {
-        let motion_robot_s = phases
+    /// The report of a finished run.
+    pub fn new(label: &str, method: &str, r: &RunRecord, wall_s: f64) -> Self {
+        let motion_robot_s = r
+            .phases
             .iter()
-            .filter(|p| is_motion(&p.name))
+            .filter(|p| p.kind == PhaseKind::Motion)
             .map(|p| p.end_s - p.start_s)
             .sum();
+        let mut failures = std::collections::BTreeMap::new();
+        for o in &r.rows {
+            if let AttemptOutcome::Failed(f) = o.outcome {
+                *failures.entry(f.name().to_string()).or_insert(0) += 1;
+            }
+            if let Some(f) = o.unpack_failure {
+                *failures.entry(f.name().to_string()).or_insert(0) += 1;
+            }
+        }
         RunReport {
-            scenario: scenario.display().to_string(),
+            scenario: label.to_string(),
             method: method.to_string(),
-            total_robot_s,
+            total_robot_s: r.total_robot_s,
             motion_robot_s,
             wall_s,
-            attempts: objects.len(),
-            placed: objects.iter().filter(|o| o.ledger_id.is_some()).count(),
-            handed_over: objects.iter().filter(|o| o.handed_over).count(),
-            left_on_tray,
-            servo_rejections,
-            speed_overrides,
-            stop_reason,
-            objects,
-            phases,
+            attempts: r.rows.len(),
+            placed: r.rows.iter().filter(|o| o.ledger_id.is_some()).count(),
+            handed_over: r.rows.iter().filter(|o| o.handed_over).count(),
+            left_on_tray: r.left_on_tray,
+            servo_rejections: r.servo_rejections,
+            speed_overrides: r.speed_overrides,
+            stop_reason: r
+                .picking_end
+                .as_ref()
+                .map_or_else(|| "not started".to_string(), ToString::to_string),
+            run_end: r.end.clone(),
+            failures,
+            objects: r.rows.clone(),
+            phases: r.phases.clone(),
         }
     }
 
@@ -188,7 +243,7 @@ impl RunReport {
         let _ = writeln!(s, "# tidyarm run: pick, place, unpack\n");
         let _ = writeln!(
             s,
-            "Scenario `{}`, grasp method `{}`; robot-sim (lockstep clock) through fri-servo, camera-grabber, planner serve, PG70 on the simulator's PTY.\n",
+            "Run `{}`, grasp method `{}`: the supervisor attached to a running cell (fri-servo, camera-grabber, planner serve, the PG70 on `gripper.serial_device`).\n",
             self.scenario, self.method
         );
         let _ = writeln!(
@@ -227,8 +282,15 @@ impl RunReport {
                 o.slot_m[3] * 1e3,
                 if o.rotated { " (turned)" } else { "" },
                 o.grip_width_m * 1e3,
-                o.outcome,
-                if o.handed_over { "yes" } else { "no" },
+                match (&o.outcome, o.detail.is_empty()) {
+                    (x, true) => x.to_string(),
+                    (x, false) => format!("{x}: {}", o.detail),
+                },
+                match (o.handed_over, o.unpack_failure) {
+                    (true, _) => "yes".to_string(),
+                    (false, Some(f)) => format!("no ({})", f.name()),
+                    (false, None) => "no".to_string(),
+                },
                 o.overlay
             );
         }
@@ -260,16 +322,11 @@ impl RunReport {
     fn timeline_svg(&self) -> String {
         let end = self.phases.iter().map(|p| p.end_s).fold(1.0, f64::max);
         let lanes = ["look, plan", "gripper", "arm motion", "handover wait"];
-        let lane_of = |p: &Phase| {
-            if p.name.starts_with("look") || p.name.starts_with("plan") {
-                0
-            } else if is_motion(&p.name) {
-                2
-            } else if p.name.starts_with("wait") {
-                3
-            } else {
-                1
-            }
+        let lane_of = |p: &Phase| match p.kind {
+            PhaseKind::LookPlan => 0,
+            PhaseKind::Gripper | PhaseKind::Operator => 1,
+            PhaseKind::Motion => 2,
+            PhaseKind::Handover => 3,
         };
         let colors = ["#8fb8de", "#f2c14e", "#7bc47f", "#b39ddb"];
         let (left, width, lane_h, top) = (110.0, 1100.0, 34.0, 40.0);
@@ -334,19 +391,6 @@ impl RunReport {
         );
         svg
     }
-}
-
-fn is_motion(name: &str) -> bool {
-    [
-        "grasp:",
-        "place:",
-        "unpack:",
-        "lift",
-        "back to start",
-        "retreat",
-    ]
-    .iter()
-    .any(|k| name.starts_with(k))
 }
 
 /// The tray as packed: every box the ledger placed, numbered in placement order.

@@ -6,15 +6,16 @@ use anyhow::{Context, Result, bail};
 use nalgebra::{Isometry3, Vector3};
 use rt_config::Config;
 use serde::Serialize;
-use shared_types::kinematics::{JOINTS, JointVector, Lbr4};
+use shared_types::kinematics::{JOINTS, Lbr4};
 use shared_types::trajectory::TrajectoryLimits;
 use std::path::{Path, PathBuf};
 
-use super::collision::CellModel;
-use super::ik::{ArmIk, GlobalConfig, IkMargins};
-use super::layout::{Layout, StartView, one_object_layout, raised};
-use super::plan::{PlannedMove, Planner, PlannerSettings};
+pub use super::execute::{Executed, Executor, GuardStop, Sample};
+use super::ik::GlobalConfig;
+use super::layout::{Layout, one_object_layout, raised};
+use super::plan::{PlannedMove, Planner};
 use super::sequence::{BENCH_BLOCK_M, BenchObject, SequenceGeometry, SequenceMove, bench_objects};
+pub use super::setup::{geometry, planner, start_view, trajectory_limits};
 
 /// The thesis's one-object total (Table 4.1).
 pub const THESIS_TOTAL_S: f64 = 57.13;
@@ -70,59 +71,6 @@ impl BenchOptions {
             max_moves: None,
         }
     }
-}
-
-/// One executed sample (robot time from the start of the run).
-#[derive(Debug, Clone, Copy)]
-pub struct Sample {
-    /// Robot time, s.
-    pub t_s: f64,
-    /// Measured (or planned) joints.
-    pub q: JointVector,
-    /// Joint velocity.
-    pub qd: JointVector,
-    /// TCP position.
-    pub tcp: [f64; 3],
-    /// TCP speed, m/s.
-    pub tcp_speed_mps: f64,
-}
-
-/// A guard stop.
-#[derive(Debug, Clone, Serialize)]
-pub struct GuardStop {
-    /// Move name.
-    #[serde(rename = "move")]
-    pub move_name: String,
-    /// Force at the trigger, N.
-    pub force_n: f64,
-    /// Distance travelled past the contact until standstill, m.
-    pub overshoot_m: f64,
-}
-
-/// Result of executing one move.
-#[derive(Debug, Clone)]
-pub struct Executed {
-    /// Samples (absolute robot time).
-    pub samples: Vec<Sample>,
-    /// Joints at the end (at rest).
-    pub end_q: JointVector,
-    /// Robot time the move took, s.
-    pub duration_s: f64,
-    /// Guard stop, if the move ended on one.
-    pub guard: Option<GuardStop>,
-    /// Commands the servo rejected.
-    pub rejections: u64,
-    /// Cycles the servo slowed the trajectory for TCP speed.
-    pub speed_override_cycles: u64,
-}
-
-/// Executes planned moves.
-pub trait Executor {
-    /// Runs `mv` (planned from the current joints) starting at robot time `t0_s`; `seq` is the
-    /// move's description.
-    fn execute(&mut self, mv: &PlannedMove, seq: &SequenceMove, t0_s: f64) -> Result<Executed>;
-    /// Human-readable mode for the report.
-    fn mode(&self) -> &'static str;
 }
 
 /// The dry run: samples the planned trajectory at the servo cycle; a guarded move meets its
@@ -286,91 +234,6 @@ pub struct Report {
     /// Deviations from the configured cell and other remarks.
     pub notes: Vec<String>,
 }
-
-fn settings(cfg: &Config, accel: Option<f64>) -> PlannerSettings {
-    let m = &cfg.motion;
-    PlannerSettings {
-        tcp_speed_mps: cfg.limits.tcp_speed_max_mps,
-        tcp_accel_mps2: accel.unwrap_or(cfg.limits.tcp_accel_max_mps2),
-        speed_fraction: m.speed_fraction,
-        joint_fraction: m.joint_fraction,
-        grid_step_m: m.grid_step_m,
-        rho_m: m.rotation_length_m,
-        period_s: cfg.fri.period_s,
-        psi_margin_cap_rad: m.psi_margin_cap_rad,
-    }
-}
-
-/// The servo's trajectory limits from the config.
-pub fn trajectory_limits(cfg: &Config) -> TrajectoryLimits {
-    let mut l = TrajectoryLimits::lbr4_default();
-    l.position_margin_rad = cfg.limits.joint_margin_rad;
-    l.qd_max_radps = cfg.limits.qd_max_radps;
-    l.qdd_max_radps2 = cfg.limits.qdd_max_radps2;
-    l.tcp_speed_max_mps = cfg.limits.tcp_speed_max_mps;
-    l
-}
-
-/// Builds the task planner for a config.
-pub fn planner(cfg: &Config, accel: Option<f64>) -> Planner {
-    let arm = Lbr4::new(cfg.cell.t_flange_tool.isometry());
-    let margins = IkMargins {
-        joint_limit_rad: cfg.limits.joint_margin_rad + cfg.motion.ik_joint_margin_rad,
-        singular_rad: cfg.motion.ik_singular_margin_rad,
-        shoulder_axis_m: 1e-3,
-    };
-    let g = &cfg.gripper;
-    Planner {
-        ik: ArmIk::with_margins(arm, margins),
-        gc: GlobalConfig::of(&cfg.cell.start_q_rad),
-        settings: settings(cfg, accel),
-        limits: trajectory_limits(cfg),
-        cell: CellModel::from_config(
-            &cfg.cell,
-            g.finger_length_m,
-            0.5 * g.opening_max_m + g.finger_thickness_m,
-        ),
-    }
-}
-
-/// The sequence geometry of a config.
-pub fn geometry(cfg: &Config, arm: &Lbr4) -> SequenceGeometry {
-    let m = &cfg.motion;
-    SequenceGeometry {
-        table: cfg.cell.table.t_base_table.isometry(),
-        tray: cfg.cell.tray.t_base_tray.isometry(),
-        start: arm.fk_tool(&cfg.cell.start_q_rad),
-        handover: cfg.cell.t_base_handover.isometry(),
-        travel_height_m: cfg.cell.tray.travel_height_m,
-        blend_m: m.blend_m,
-        pre_approach_m: m.pre_approach_m,
-        guarded_clearance_m: m.guarded_clearance_m,
-        overtravel_m: m.guarded_overtravel_m,
-        guarded_speed_mps: m.guarded_speed_mps,
-        guard_force_n: m.guard_force_n,
-        finger_thickness_m: cfg.gripper.finger_thickness_m,
-        jaw_clearance_m: 0.01,
-    }
-}
-
-/// The start camera of a config as the layout search sees it.
-pub fn start_view(cfg: &Config, arm: &Lbr4) -> StartView {
-    let c = &cfg.camera;
-    StartView {
-        t_base_camera: arm.fk_flange(&cfg.cell.start_q_rad) * c.t_flange_camera.isometry(),
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        width: f64::from(c.width),
-        height: f64::from(c.height),
-        margin_px: LAYOUT_VIEW_MARGIN_PX,
-    }
-}
-
-/// Keeps the benchmark block this far inside the start image (the thesis's grasps degraded at
-/// the image border).
-const LAYOUT_VIEW_MARGIN_PX: f64 = 40.0;
 
 /// The one-object layout of a config: the shortest that meets the thesis's station minima
 /// with 5 mm to spare, grasp and slot reachable in the task configuration (at the contact and

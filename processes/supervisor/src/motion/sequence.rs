@@ -131,6 +131,31 @@ impl SequenceMove {
     }
 }
 
+/// What [`SequenceGeometry::guarded_approach`] needs to know of one guarded approach.
+#[derive(Debug, Clone)]
+pub struct GuardedApproach {
+    /// Move name.
+    pub name: String,
+    /// Waypoints (with their segment labels) before the final approach.
+    pub via: Vec<(Waypoint, String)>,
+    /// Label of the segment to the pre-approach point.
+    pub approach_label: String,
+    /// The pose the descent aims at (its height only sets the orientation's frame).
+    pub target: Isometry3<f64>,
+    /// TCP height of the expected contact (base z), m.
+    pub contact_z: f64,
+    /// Top of whatever is under the jaws (the object, or the floor when placing), m.
+    pub obstacle_top_z: f64,
+    /// The object in the jaws, if any.
+    pub held: Option<HeldObject>,
+    /// Thesis sub-motion numbers per segment (benchmark tables).
+    pub thesis: Vec<Vec<u32>>,
+    /// The move starts in contact (after a grip on the table).
+    pub lifts_off: bool,
+    /// Lateral extent of the fingers from the TCP (half the opening plus a finger), m.
+    pub finger_half_span_m: f64,
+}
+
 /// A downward-looking tool orientation whose jaw axis (tool y) has angle `yaw` in the base
 /// xy-plane, for a surface frame `surface` (its z up).
 pub fn down_pose(surface: &Isometry3<f64>, p: Vector3<f64>, yaw: f64) -> Isometry3<f64> {
@@ -178,7 +203,6 @@ impl SequenceGeometry {
         0.5 * o.size_m[1] + self.finger_thickness_m
     }
 
-    /// Path length from a contact during which the fingers may still touch.
     /// Path length from a contact during which the fingers may still touch.
     pub fn lift_off_m(&self) -> f64 {
         self.guarded_clearance_m + self.overtravel_m + 0.01
@@ -294,57 +318,87 @@ impl SequenceGeometry {
         )
     }
 
-    /// A move through `wps`, then fast to `guarded_clearance_m` above `obstacle_top_z` over
-    /// `target`, then guarded down to `overtravel_m` below `contact_z` (the expected contact).
-    #[allow(clippy::too_many_arguments)]
-    pub fn guarded_approach(
-        &self,
-        name: &str,
-        from_labels: Vec<String>,
-        mut wps: Vec<Waypoint>,
-        target: &Isometry3<f64>,
-        contact_z: f64,
-        obstacle_top_z: f64,
-        held: Option<HeldObject>,
-        thesis: Vec<Vec<u32>>,
-        lifts_off: bool,
-        span: f64,
-    ) -> SequenceMove {
-        let start_z = obstacle_top_z + self.guarded_clearance_m;
-        let g_start = Self::above(target, start_z - target.translation.vector.z);
+    /// A move to `a.target` that ends with a vertical guarded descent: via `a.via`, a pre-approach
+    /// point `pre_approach_m` above the guarded segment's start, the start itself
+    /// `guarded_clearance_m` above `a.obstacle_top_z`, then slowly down (guard armed) to
+    /// `overtravel_m` below the expected contact `a.contact_z`.
+    pub fn guarded_approach(&self, a: GuardedApproach) -> SequenceMove {
+        let start_z = a.obstacle_top_z + self.guarded_clearance_m;
+        let target = a.target;
+        let g_start = Self::above(&target, start_z - target.translation.vector.z);
         let pre = Self::above(&g_start, self.pre_approach_m);
         let end = Self::above(
-            target,
-            contact_z - self.overtravel_m - target.translation.vector.z,
+            &target,
+            a.contact_z - self.overtravel_m - target.translation.vector.z,
         );
+        let (mut wps, mut labels): (Vec<Waypoint>, Vec<String>) = a.via.into_iter().unzip();
         wps.push(self.wp(pre));
         wps.push(self.sharp(g_start));
         wps.push(self.sharp(end));
-        let mut labels = from_labels;
+        labels.push(a.approach_label);
         labels.push("final approach (vertical)".into());
         labels.push("guarded descent".into());
         let n_before = wps.len() - 2;
         let mut m = SequenceMove {
             request: MoveRequest {
-                name: name.into(),
+                name: a.name,
                 waypoints: wps,
                 labels,
                 guarded_from: Some(n_before + 1),
                 slow_speed_mps: self.guarded_speed_mps,
                 guard: Some(self.guard()),
-                held,
+                held: a.held,
                 end_psi: None,
-                lift_off_m: if lifts_off { self.lift_off_m() } else { 0.0 },
-                finger_half_span_m: Some(span),
+                lift_off_m: if a.lifts_off { self.lift_off_m() } else { 0.0 },
+                finger_half_span_m: Some(a.finger_half_span_m),
             },
-            contact: Some(ExpectedContact { tcp_z_m: contact_z }),
+            contact: Some(ExpectedContact {
+                tcp_z_m: a.contact_z,
+            }),
             ends_at_start: false,
-            thesis_moves: thesis,
+            thesis_moves: a.thesis,
         };
         // A transfer that already ends where the final approach starts (travel height equal
         // to the pre-approach height) would leave a zero-length segment.
         m.drop_coincident_waypoints(None);
         m
+    }
+
+    /// [`guarded_approach`](Self::guarded_approach) as two moves that meet at rest at the
+    /// guarded segment's start: the approach (guard armed, full speed) and the guarded descent
+    /// (slow), so a state machine can tell them apart and stop or resume either.
+    pub fn approach_then_descent(&self, a: GuardedApproach) -> (SequenceMove, SequenceMove) {
+        let mut whole = self.guarded_approach(a);
+        let r = &mut whole.request;
+        let end = r
+            .waypoints
+            .pop()
+            .expect("a guarded approach ends with its descent");
+        let end_label = r.labels.pop().unwrap_or_else(|| "guarded descent".into());
+        let end_thesis = if whole.thesis_moves.len() > r.waypoints.len() {
+            whole.thesis_moves.pop()
+        } else {
+            None
+        };
+        r.guarded_from = None;
+        let descent = SequenceMove {
+            request: MoveRequest {
+                name: format!("{} descent", r.name),
+                waypoints: vec![end],
+                labels: vec![end_label],
+                guarded_from: Some(0),
+                slow_speed_mps: r.slow_speed_mps,
+                guard: r.guard,
+                held: r.held,
+                end_psi: None,
+                lift_off_m: 0.0,
+                finger_half_span_m: r.finger_half_span_m,
+            },
+            contact: whole.contact.take(),
+            ends_at_start: false,
+            thesis_moves: end_thesis.into_iter().collect(),
+        };
+        (whole, descent)
     }
 
     /// Moves of one pick-and-place of `o` starting at the start pose (grasp, place, return).
@@ -356,40 +410,39 @@ impl SequenceGeometry {
         let floor_z = place.translation.vector.z;
         let h = o.size_m[2];
         let travel_z = floor_z.max(table_z) + self.travel_height_m;
-        let m1 = self.guarded_approach(
-            &format!("grasp{tag}"),
-            vec!["rotate + over the object".into()],
-            vec![],
-            &grasp,
-            table_z,
-            table_z + h,
-            None,
-            vec![vec![1, 2], vec![2], vec![3]],
-            false,
-            self.open_span(o),
-        );
+        let m1 = self.guarded_approach(GuardedApproach {
+            name: format!("grasp{tag}"),
+            via: vec![],
+            approach_label: "rotate + over the object".into(),
+            target: grasp,
+            contact_z: table_z,
+            obstacle_top_z: table_z + h,
+            held: None,
+            thesis: vec![vec![1, 2], vec![2], vec![3]],
+            lifts_off: false,
+            finger_half_span_m: self.open_span(o),
+        });
         // Place: lift, turn, travel height, across, guarded descent.
         let lift = Self::above(&grasp, travel_z - table_z);
         let over_slot = Isometry3::from_parts(
             Translation3::new(place.translation.x, place.translation.y, travel_z),
             place.rotation,
         );
-        let m2 = self.guarded_approach(
-            &format!("place{tag}"),
-            vec![
-                "lift".into(),
-                "turn + across at travel height".into(),
-                "down over the slot".into(),
+        let m2 = self.guarded_approach(GuardedApproach {
+            name: format!("place{tag}"),
+            via: vec![
+                (self.wp(lift), "lift".into()),
+                (self.wp(over_slot), "turn + across at travel height".into()),
             ],
-            vec![self.wp(lift), self.wp(over_slot)],
-            &place,
-            floor_z,
-            floor_z,
-            Some(o.held()),
-            vec![vec![4], vec![5, 6, 7], vec![8], vec![8], vec![8]],
-            true,
-            self.held_span(o),
-        );
+            approach_label: "down over the slot".into(),
+            target: place,
+            contact_z: floor_z,
+            obstacle_top_z: floor_z,
+            held: Some(o.held()),
+            thesis: vec![vec![4], vec![5, 6, 7], vec![8], vec![8], vec![8]],
+            lifts_off: true,
+            finger_half_span_m: self.held_span(o),
+        });
         let m3 = self.return_to_start(
             &format!("return{tag}"),
             &place,
@@ -439,18 +492,18 @@ impl SequenceGeometry {
             Translation3::new(place.translation.x, place.translation.y, travel_z),
             place.rotation,
         );
-        let m1 = self.guarded_approach(
-            &format!("unpack{tag}"),
-            vec!["over the object".into(), "down over the object".into()],
-            vec![self.wp(over_slot)],
-            &place,
-            floor_z,
-            floor_z + h,
-            None,
-            vec![vec![12], vec![12], vec![12], vec![13]],
-            false,
-            self.open_span(o),
-        );
+        let m1 = self.guarded_approach(GuardedApproach {
+            name: format!("unpack{tag}"),
+            via: vec![(self.wp(over_slot), "over the object".into())],
+            approach_label: "down over the object".into(),
+            target: place,
+            contact_z: floor_z,
+            obstacle_top_z: floor_z + h,
+            held: None,
+            thesis: vec![vec![12], vec![12], vec![12], vec![13]],
+            lifts_off: false,
+            finger_half_span_m: self.open_span(o),
+        });
         let lift = Self::above(&place, travel_z - floor_z);
         let m2 = SequenceMove {
             request: MoveRequest {
