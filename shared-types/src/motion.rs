@@ -27,7 +27,9 @@ pub mod kind_code {
     pub const APPEND: u32 = 2;
     /// Smooth stop, then hold the position (the motion is finished as `Stopped`).
     pub const HOLD: u32 = 3;
-    /// Smooth stop, discard any appended trajectory, clear latched command faults.
+    /// Smooth stop, discard any appended trajectory. Neither clears nor latches a fault: only
+    /// `AckFaults` on `robot/stop` clears latched faults, and the latching stop is `robot/stop`'s
+    /// `Stop` (`shared_types::stop`).
     pub const STOP: u32 = 4;
     /// Extends `valid_until_robot_time_ns` of the running motion `ref_id`.
     pub const KEEP_ALIVE: u32 = 5;

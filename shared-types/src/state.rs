@@ -39,9 +39,9 @@ pub mod motion_result {
 pub mod stop_cause {
     /// No stop.
     pub const NONE: u32 = 0;
-    /// A `Stop` command.
+    /// A `Stop` (on `robot/stop`, or on `robot/motion`).
     pub const STOP_COMMAND: u32 = 1;
-    /// A `Hold` command.
+    /// A `Hold` (on `robot/stop`, or on `robot/motion`).
     pub const HOLD_COMMAND: u32 = 2;
     /// `valid_until_robot_time_ns` expired during the motion.
     pub const EXPIRED: u32 = 3;
@@ -89,7 +89,7 @@ pub mod fault {
 
 /// Compact cycle statistics (since servo start).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("tidyarm::v1::CycleStats")]
+#[type_name("tidyarm::v2::CycleStats")]
 #[repr(C)]
 pub struct CycleStats {
     /// Answered cycles.
@@ -122,11 +122,17 @@ pub struct CycleStats {
     pub speed_override_cycles: u64,
     /// Global-allocator calls made on the RT thread since it entered its loop.
     pub rt_allocations: u64,
+    /// Requests received on `robot/stop` (`Stop`, `Hold`, `AckFaults`; an unknown kind counts
+    /// as a `Stop`).
+    pub stop_requests: u64,
+    /// Robot time of the cycle that last applied a `Stop` or `Hold` from `robot/stop`, ns
+    /// (0 = none yet).
+    pub last_stop_robot_time_ns: u64,
 }
 
 /// The `robot/state` payload.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tidyarm::v1::RobotState")]
+#[type_name("tidyarm::v2::RobotState")]
 #[repr(C)]
 pub struct RobotState {
     /// Servo cycle counter (MSRs answered).

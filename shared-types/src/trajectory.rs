@@ -200,7 +200,7 @@ impl TrajectoryLimits {
 }
 
 /// Why a trajectory (or command) was rejected. The discriminant is the wire code carried in
-/// `RobotState` (`tidyarm::v1`); 0 means "no rejection".
+/// `RobotState` (`tidyarm::v2`); 0 means "no rejection".
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum RejectReason {
