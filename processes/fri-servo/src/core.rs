@@ -12,8 +12,18 @@
 //!   (Stop/Hold, expiry, force guard, quality BAD) ramps the scale to zero with the joint
 //!   deceleration limits, so the arm stops *on the path*. A trajectory that ends moving without an
 //!   `Append` in time is braked along its final tangent.
+//! * **Stops and latched faults** (`robot/stop`, [`StopSource`]): applied before anything is taken
+//!   from the command ring in the same cycle. `Stop` = the smooth stop above (appended
+//!   trajectories discarded) and the latched fault `STOP_REQUESTED`: while it is latched every
+//!   `Trajectory`/`Append` is rejected whole (`StopLatched`). `Hold` = the smooth stop without a
+//!   latch. `AckFaults` clears every latched fault bit; it is the only thing that does (an
+//!   accepted trajectory clears just the outcome bits of the previous motion: expired, guard,
+//!   quality BAD). A `Stop` and an `AckFaults` in the same cycle leave the stop latched.
 //! * A final filter clamps every commanded position into the limits minus the margin and every
 //!   step to the velocity limit (and latches `SAFETY_CLAMP` if it ever had to).
+//!
+//! [`ServoCore::cycle`] reads as its steps: sequence check → take the measurement → command or
+//! mirror → stop requests and commands → advance the motion → safety filter → CMD → state.
 
 #![allow(clippy::needless_range_loop)] // joint-indexed loops over several arrays read clearer
 
@@ -26,6 +36,7 @@ use shared_types::fri::{
 use shared_types::kinematics::{JOINTS, JointVector, Lbr4};
 use shared_types::motion::{Knot, MAX_KNOTS, MotionCommand, MotionKind, guard_axis, guard_frame};
 use shared_types::state::{RobotState, fault, motion_result, servo_mode, stop_cause};
+use shared_types::stop::StopKind;
 use shared_types::trajectory::{RejectReason, StartState, TrajectoryLimits, check_start, sample};
 
 /// Appended trajectories the RT thread can hold beyond the active one.
@@ -71,6 +82,59 @@ impl CommandSource for std::collections::VecDeque<QueuedCommand> {
     }
     fn pop(&mut self) {
         self.pop_front();
+    }
+}
+
+/// `robot/stop` requests pending for the RT thread: the set of kinds that arrived since the last
+/// take (requests of one kind coalesce) and the count of requests received since the start.
+/// Also the test fake of a [`StopSource`]: [`post`](Self::post) a kind, pass it to
+/// [`ServoCore::cycle`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StopRequests {
+    kinds: u32,
+    received: u64,
+}
+
+impl StopRequests {
+    /// The bit of `kind` in the set.
+    pub fn bit(kind: StopKind) -> u32 {
+        1 << kind.code()
+    }
+    /// A set from its raw parts (the lock-free mailbox's atomics).
+    pub fn from_raw(kinds: u32, received: u64) -> Self {
+        Self { kinds, received }
+    }
+    /// Adds a request of `kind`.
+    pub fn post(&mut self, kind: StopKind) {
+        self.kinds |= Self::bit(kind);
+        self.received += 1;
+    }
+    /// True when a request of `kind` is pending.
+    pub fn contains(&self, kind: StopKind) -> bool {
+        self.kinds & Self::bit(kind) != 0
+    }
+    /// True when nothing is pending.
+    pub fn is_empty(&self) -> bool {
+        self.kinds == 0
+    }
+    /// Requests received since the start (pending or not).
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+}
+
+/// Where the RT thread takes `robot/stop` requests from (the mailbox, or a [`StopRequests`] in
+/// tests).
+pub trait StopSource {
+    /// The pending set; empties it.
+    fn take(&mut self) -> StopRequests;
+}
+
+impl StopSource for StopRequests {
+    fn take(&mut self) -> StopRequests {
+        let r = *self;
+        self.kinds = 0;
+        r
     }
 }
 
@@ -362,103 +426,166 @@ impl ServoCore {
             .any(|i| self.slots[self.chain[(self.chain_head + i) % self.chain.len()]].id == id)
     }
 
-    fn process_commands(&mut self, src: &mut impl CommandSource, commandable: bool) {
+    /// True while a `Stop` from `robot/stop` is latched (until `AckFaults`).
+    fn stop_latched(&self) -> bool {
+        self.state.faults & fault::STOP_REQUESTED != 0
+    }
+
+    /// Applies the `robot/stop` requests that arrived since the last take: `AckFaults` first,
+    /// then `Stop` (which latches) or else `Hold`, so a Stop and an AckFaults of the same cycle
+    /// leave the stop latched.
+    fn apply_stop_requests(&mut self, stops: &mut impl StopSource) {
+        let r = stops.take();
+        self.state.stats.stop_requests = r.received();
+        if r.contains(StopKind::AckFaults) {
+            self.state.faults = 0;
+        }
+        let cause = if r.contains(StopKind::Stop) {
+            self.state.faults |= fault::STOP_REQUESTED;
+            stop_cause::STOP_COMMAND
+        } else if r.contains(StopKind::Hold) {
+            stop_cause::HOLD_COMMAND
+        } else {
+            return;
+        };
+        self.begin_stop(cause, false);
+        self.state.stats.last_stop_robot_time_ns = self.state.robot_time_ns;
+    }
+
+    /// Takes up to [`COMMANDS_PER_CYCLE`] commands from the ring (at most one carrying knots).
+    /// Before each one the pending stop requests are applied, *after* the ring was peeked: a stop
+    /// the helper posted before it queued the command is then always applied first.
+    fn take_commands(
+        &mut self,
+        stops: &mut impl StopSource,
+        src: &mut impl CommandSource,
+        accepting: bool,
+    ) {
         for _ in 0..COMMANDS_PER_CYCLE {
-            let Some(qc) = src.peek() else { break };
-            self.state.stats.commands_received += 1;
-            let id = qc.cmd.id;
-            let mut copied = false;
-            let now = self.state.robot_time_ns;
-            match qc.cmd.kind() {
-                Err(_) => self.reject(id, RejectReason::UnknownKind, false),
-                Ok(MotionKind::Trajectory) => {
-                    copied = true;
-                    let start = StartState {
-                        q_rad: self.q_cmd,
-                        qd_radps: self.qd_cmd,
-                    };
-                    if let Some(r) = RejectReason::from_code(qc.shape) {
-                        self.reject(id, r, true);
-                    } else if !commandable {
-                        self.reject(id, RejectReason::NotCommanding, true);
-                    } else if qc.cmd.valid_until_robot_time_ns <= now {
-                        self.reject(id, RejectReason::Expired, true);
-                    } else if let Err(r) = check_start(&qc.cmd, &start, &self.p.limits) {
-                        self.reject(id, r.reason, true);
-                    } else {
-                        let qc = *qc;
-                        self.activate_from(&qc, false);
-                    }
-                }
-                Ok(MotionKind::Append { follows_id }) => {
-                    copied = true;
-                    let start = StartState {
-                        q_rad: self.chain_end.q_rad,
-                        qd_radps: self.chain_end.qd_radps,
-                    };
-                    let chain_ok = follows_id != 0 && follows_id == self.state.chain_last_id;
-                    if let Some(r) = RejectReason::from_code(qc.shape) {
-                        self.reject(id, r, true);
-                    } else if !commandable {
-                        self.reject(id, RejectReason::NotCommanding, true);
-                    } else if qc.cmd.valid_until_robot_time_ns <= now {
-                        self.reject(id, RejectReason::Expired, true);
-                    } else if !chain_ok {
-                        self.reject(id, RejectReason::AppendMismatch, true);
-                    } else if let Err(r) = check_start(&qc.cmd, &start, &self.p.limits) {
-                        self.reject(id, r.reason, true);
-                    } else if self.phase == Phase::Idle {
-                        // the chain finished at rest at its last knot: continue from there
-                        let at_end = StartState {
-                            q_rad: self.q_cmd,
-                            qd_radps: self.qd_cmd,
-                        };
-                        if let Err(r) = check_start(&qc.cmd, &at_end, &self.p.limits) {
-                            self.reject(id, r.reason, true);
-                        } else {
-                            let qc = *qc;
-                            self.activate_from(&qc, true);
-                        }
-                    } else if self.phase != Phase::Running {
-                        self.reject(id, RejectReason::AppendMismatch, true);
-                    } else if let Some(slot) = self
-                        .free_slot()
-                        .filter(|_| self.chain_len < self.chain.len())
-                    {
-                        copy_command(&mut self.slots[slot], &qc.cmd);
-                        let pos = (self.chain_head + self.chain_len) % self.chain.len();
-                        self.chain[pos] = slot;
-                        self.chain_len += 1;
-                        let c = &self.slots[slot];
-                        self.chain_end = c.knots()[c.knots().len() - 1];
-                        self.state.chain_last_id = c.id;
-                        self.state.valid_until_robot_time_ns = self
-                            .state
-                            .valid_until_robot_time_ns
-                            .max(c.valid_until_robot_time_ns);
-                    } else {
-                        self.reject(id, RejectReason::QueueFull, true);
-                    }
-                }
-                Ok(MotionKind::Hold) => self.begin_stop(stop_cause::HOLD_COMMAND, false),
-                Ok(MotionKind::Stop) => {
-                    self.begin_stop(stop_cause::STOP_COMMAND, false);
-                    self.state.faults = 0;
-                }
-                Ok(MotionKind::KeepAlive { id: motion }) => {
-                    if self.phase == Phase::Running && self.in_chain(motion) {
-                        self.state.valid_until_robot_time_ns = self
-                            .state
-                            .valid_until_robot_time_ns
-                            .max(qc.cmd.valid_until_robot_time_ns);
-                    }
-                }
-            }
+            let next = src.peek();
+            self.apply_stop_requests(stops);
+            let Some(qc) = next else { break };
+            let carried_knots = self.apply_command(qc, accepting);
             src.pop();
-            if copied {
+            if carried_knots {
                 break;
             }
         }
+    }
+
+    /// One command; returns true when it carried knots (copied or checked: the cycle's budget).
+    fn apply_command(&mut self, qc: &QueuedCommand, accepting: bool) -> bool {
+        self.state.stats.commands_received += 1;
+        let id = qc.cmd.id;
+        match qc.cmd.kind() {
+            Err(_) => self.reject(id, RejectReason::UnknownKind, false),
+            Ok(MotionKind::Trajectory) => {
+                self.accept_trajectory(qc, accepting);
+                return true;
+            }
+            Ok(MotionKind::Append { follows_id }) => {
+                self.accept_append(qc, follows_id, accepting);
+                return true;
+            }
+            Ok(MotionKind::Hold) => self.begin_stop(stop_cause::HOLD_COMMAND, false),
+            // clears no fault: only AckFaults on robot/stop does
+            Ok(MotionKind::Stop) => self.begin_stop(stop_cause::STOP_COMMAND, false),
+            Ok(MotionKind::KeepAlive { id: motion }) => {
+                if self.phase == Phase::Running && self.in_chain(motion) {
+                    self.state.valid_until_robot_time_ns = self
+                        .state
+                        .valid_until_robot_time_ns
+                        .max(qc.cmd.valid_until_robot_time_ns);
+                }
+            }
+        }
+        false
+    }
+
+    /// The checks every command with knots passes before its start is looked at.
+    fn admission(&self, qc: &QueuedCommand, accepting: bool) -> Result<(), RejectReason> {
+        if self.stop_latched() {
+            return Err(RejectReason::StopLatched);
+        }
+        if let Some(r) = RejectReason::from_code(qc.shape) {
+            return Err(r);
+        }
+        if !accepting {
+            return Err(RejectReason::NotCommanding);
+        }
+        if qc.cmd.valid_until_robot_time_ns <= self.state.robot_time_ns {
+            return Err(RejectReason::Expired);
+        }
+        Ok(())
+    }
+
+    fn accept_trajectory(&mut self, qc: &QueuedCommand, accepting: bool) {
+        let start = StartState {
+            q_rad: self.q_cmd,
+            qd_radps: self.qd_cmd,
+        };
+        let verdict = self
+            .admission(qc, accepting)
+            .and_then(|()| check_start(&qc.cmd, &start, &self.p.limits).map_err(|r| r.reason));
+        match verdict {
+            Ok(()) => self.activate_from(qc, false),
+            Err(r) => self.reject(qc.cmd.id, r, true),
+        }
+    }
+
+    fn accept_append(&mut self, qc: &QueuedCommand, follows_id: u64, accepting: bool) {
+        let id = qc.cmd.id;
+        let start = StartState {
+            q_rad: self.chain_end.q_rad,
+            qd_radps: self.chain_end.qd_radps,
+        };
+        let chain_ok = follows_id != 0 && follows_id == self.state.chain_last_id;
+        let verdict = self.admission(qc, accepting).and_then(|()| {
+            if !chain_ok {
+                return Err(RejectReason::AppendMismatch);
+            }
+            check_start(&qc.cmd, &start, &self.p.limits).map_err(|r| r.reason)
+        });
+        if let Err(r) = verdict {
+            return self.reject(id, r, true);
+        }
+        match self.phase {
+            Phase::Idle => {
+                // the chain finished at rest at its last knot: continue from there
+                let at_end = StartState {
+                    q_rad: self.q_cmd,
+                    qd_radps: self.qd_cmd,
+                };
+                match check_start(&qc.cmd, &at_end, &self.p.limits) {
+                    Ok(()) => self.activate_from(qc, true),
+                    Err(r) => self.reject(id, r.reason, true),
+                }
+            }
+            Phase::Running => self.queue_append(qc),
+            Phase::Stopping { .. } | Phase::Braking { .. } => {
+                self.reject(id, RejectReason::AppendMismatch, true)
+            }
+        }
+    }
+
+    fn queue_append(&mut self, qc: &QueuedCommand) {
+        let Some(slot) = self
+            .free_slot()
+            .filter(|_| self.chain_len < self.chain.len())
+        else {
+            return self.reject(qc.cmd.id, RejectReason::QueueFull, true);
+        };
+        copy_command(&mut self.slots[slot], &qc.cmd);
+        let pos = (self.chain_head + self.chain_len) % self.chain.len();
+        self.chain[pos] = slot;
+        self.chain_len += 1;
+        let c = &self.slots[slot];
+        self.chain_end = c.knots()[c.knots().len() - 1];
+        self.state.chain_last_id = c.id;
+        self.state.valid_until_robot_time_ns = self
+            .state
+            .valid_until_robot_time_ns
+            .max(c.valid_until_robot_time_ns);
     }
 
     /// Linear TCP speed of joint velocity `qd` by the MSR's Jacobian (rows X, Y, Z first).
@@ -716,23 +843,57 @@ impl ServoCore {
         }
     }
 
-    /// One cycle: `msr` just arrived at `wall_ns`; returns the CMD to send back.
-    pub fn cycle(&mut self, msr: &Msr, wall_ns: u64, src: &mut impl CommandSource) -> &Cmd {
-        let mut period = msr.intf.desired_cmd_sample_time as f64;
-        if !(period.is_finite() && (0.0005..=0.2).contains(&period)) {
-            period = self.p.default_period_s;
+    /// One cycle: `msr` just arrived at `wall_ns`; returns the CMD to send back. The stop
+    /// requests of `robot/stop` are applied before any command of `robot/motion` is acted on.
+    pub fn cycle(
+        &mut self,
+        msr: &Msr,
+        wall_ns: u64,
+        stops: &mut impl StopSource,
+        commands: &mut impl CommandSource,
+    ) -> &Cmd {
+        let period = Self::period_of(msr, self.p.default_period_s);
+        let Some(elapsed) = self.check_sequence(msr) else {
+            return self.repeat_last_cmd(msr);
+        };
+        let step_period = period * elapsed as f64;
+        let krc_cmd = self.take_measurement(msr, wall_ns, period, step_period);
+        let (f_tool, f_base) = Self::ext_force(msr, self.p.ext_wrench_in_tool);
+        self.state.ext_force_base_n = f_base;
+        let commanding = self.update_mode(msr, &krc_cmd);
+        let accepting = commanding
+            && !self.bad_latch
+            && !self.shutting_down
+            && msr.intf.quality >= FRI_QUALITY_OK;
+        self.take_commands(stops, commands, accepting);
+        if commanding {
+            self.run_motion(msr, step_period, &f_tool, &f_base);
         }
-        // Sequence counter: a duplicate or late (reordered) MSR is answered with the last command
-        // unchanged; lost MSRs still cost robot time (the KRC extrapolated our command meanwhile).
+        let q_out = self.safety_filter(commanding, step_period);
+        self.write_cmd(msr, &q_out);
+        self.finish_state(msr, q_out);
+        &self.cmd
+    }
+
+    /// The MSR's period (desiredCmdSampleTime), or the configured one if it is implausible.
+    fn period_of(msr: &Msr, default_s: f64) -> f64 {
+        let period = msr.intf.desired_cmd_sample_time as f64;
+        if period.is_finite() && (0.0005..=0.2).contains(&period) {
+            period
+        } else {
+            default_s
+        }
+    }
+
+    /// Sequence counter: `None` for a duplicate or late (reordered) MSR, else the periods that
+    /// passed (lost MSRs still cost robot time: the KRC extrapolated our command meanwhile).
+    fn check_sequence(&mut self, msr: &Msr) -> Option<u64> {
         let mut elapsed = 1u64;
         if let Some(prev) = self.last_msr_seq {
             let d = msr.head.send_seq_count.wrapping_sub(prev) as i16;
             if d <= 0 && d > -1000 {
                 self.state.stats.stale_msrs += 1;
-                self.send_seq = self.send_seq.wrapping_add(1);
-                self.cmd.head.send_seq_count = self.send_seq;
-                self.cmd.head.refl_seq_count = msr.head.send_seq_count;
-                return &self.cmd;
+                return None;
             }
             if d > 1 {
                 self.state.stats.msr_gaps += 1;
@@ -740,7 +901,26 @@ impl ServoCore {
             }
         }
         self.last_msr_seq = Some(msr.head.send_seq_count);
-        let step_period = period * elapsed as f64;
+        Some(elapsed)
+    }
+
+    /// A stale MSR is answered with the last command unchanged.
+    fn repeat_last_cmd(&mut self, msr: &Msr) -> &Cmd {
+        self.send_seq = self.send_seq.wrapping_add(1);
+        self.cmd.head.send_seq_count = self.send_seq;
+        self.cmd.head.refl_seq_count = msr.head.send_seq_count;
+        &self.cmd
+    }
+
+    /// Advances robot time and copies the MSR's measurements into the state; returns the KRC's
+    /// own command (cmdJntPos + cmdJntPosFriOffset).
+    fn take_measurement(
+        &mut self,
+        msr: &Msr,
+        wall_ns: u64,
+        period: f64,
+        step_period: f64,
+    ) -> JointVector {
         let st = &mut self.state;
         st.cycle += 1;
         st.robot_time_ns += (step_period * 1e9).round() as u64;
@@ -765,15 +945,16 @@ impl ServoCore {
         for i in 0..6 {
             st.ext_wrench_krc[i] = msr.data.est_ext_tcp_ft[i] as f64;
         }
-        let (f_tool, f_base) = Self::ext_force(msr, self.p.ext_wrench_in_tool);
-        self.state.ext_force_base_n = f_base;
+        krc_cmd
+    }
 
+    /// Command or mirror: leaves command mode at once when the KRC no longer allows it (the KRC
+    /// owns that stop), enters it when allowed; returns true while commanding.
+    fn update_mode(&mut self, msr: &Msr, krc_cmd: &JointVector) -> bool {
         let quality = msr.intf.quality;
         let drives_ok = msr.robot.power != 0 && msr.robot.error == 0;
         let in_cmd = msr.intf.state == FRI_STATE_CMD;
         let commandable = in_cmd && drives_ok && quality >= FRI_QUALITY_BAD;
-
-        // leave command mode at once (the KRC owns the stop)
         if self.state.servo_mode == servo_mode::COMMAND && !commandable {
             let cause = if !drives_ok {
                 stop_cause::DRIVES_OFF
@@ -795,32 +976,32 @@ impl ServoCore {
                 self.state.servo_mode = servo_mode::MIRROR;
             }
             // bumpless: start from (or keep following) the KRC's own command
-            self.q_cmd = krc_cmd;
+            self.q_cmd = *krc_cmd;
             self.qd_cmd = [0.0; JOINTS];
             self.phase = Phase::Idle;
         }
-        let commanding = self.state.servo_mode == servo_mode::COMMAND;
-        self.process_commands(
-            src,
-            commanding && !self.bad_latch && !self.shutting_down && quality >= FRI_QUALITY_OK,
-        );
+        self.state.servo_mode == servo_mode::COMMAND
+    }
 
-        if commanding {
-            if quality == FRI_QUALITY_BAD {
-                if self.moving() && !self.bad_latch {
-                    self.state.faults |= fault::QUALITY_BAD;
-                }
-                self.bad_latch = true;
-                self.begin_stop(stop_cause::QUALITY_BAD, false);
+    /// Quality BAD stops smoothly (then mirrors until quality is OK again); advances the motion.
+    fn run_motion(&mut self, msr: &Msr, step_period: f64, f_tool: &[f64; 3], f_base: &[f64; 3]) {
+        if msr.intf.quality == FRI_QUALITY_BAD {
+            if self.moving() && !self.bad_latch {
+                self.state.faults |= fault::QUALITY_BAD;
             }
-            self.advance(msr, step_period, &f_tool, &f_base);
-            if self.bad_latch && !self.moving() {
-                // stopped: hand over to mirroring until quality recovers
-                self.state.servo_mode = servo_mode::MIRROR;
-            }
+            self.bad_latch = true;
+            self.begin_stop(stop_cause::QUALITY_BAD, false);
         }
+        self.advance(msr, step_period, f_tool, f_base);
+        if self.bad_latch && !self.moving() {
+            // stopped: hand over to mirroring until quality recovers
+            self.state.servo_mode = servo_mode::MIRROR;
+        }
+    }
 
-        // final safety filter
+    /// The final filter: every commanded position inside the limits minus the margin and every
+    /// step inside the velocity limit (latches `SAFETY_CLAMP` if it acts).
+    fn safety_filter(&mut self, commanding: bool, step_period: f64) -> JointVector {
         let mut q_out = self.q_cmd;
         if commanding {
             let l = &self.p.limits;
@@ -848,8 +1029,11 @@ impl ServoCore {
         }
         self.q_out_prev = q_out;
         self.have_out_prev = true;
+        q_out
+    }
 
-        // CMD
+    /// Encodes the CMD: positions, control-mode flags and gains, the KRL handshake.
+    fn write_cmd(&mut self, msr: &Msr, q_out: &JointVector) {
         let want_cmd =
             self.p.request_command_mode && !(self.shutting_down && self.phase == Phase::Idle);
         self.state.command_mode_requested = want_cmd as u32;
@@ -870,8 +1054,10 @@ impl ServoCore {
             c.cmd.jnt_stiffness[j] = self.p.stiffness_nm_per_rad;
             c.cmd.jnt_damping[j] = self.p.damping;
         }
+    }
 
-        // state
+    /// The commanded side of the state this cycle publishes.
+    fn finish_state(&mut self, msr: &Msr, q_out: JointVector) {
         let st = &mut self.state;
         st.q_cmd_rad = q_out;
         st.qd_cmd_radps = self.qd_cmd;
@@ -884,7 +1070,6 @@ impl ServoCore {
             }
         }
         st.stats.cycles += 1;
-        &self.cmd
     }
 }
 
@@ -905,6 +1090,8 @@ mod tests {
         kin: Lbr4,
         seq: u16,
         q: JointVector,
+        /// `robot/stop` requests the next cycle takes.
+        stops: StopRequests,
     }
 
     impl FakeKrc {
@@ -920,6 +1107,7 @@ mod tests {
                 kin: Lbr4::default(),
                 seq: 0,
                 q: THESIS_START_Q_RAD,
+                stops: StopRequests::default(),
             };
             k.fill();
             k
@@ -947,7 +1135,7 @@ mod tests {
             }
         }
         fn step(&mut self, core: &mut ServoCore, q: &mut VecDeque<QueuedCommand>) -> RobotState {
-            let cmd = *core.cycle(&self.msr, 0, q);
+            let cmd = *core.cycle(&self.msr, 0, &mut self.stops, q);
             for j in 0..JOINTS {
                 self.q[j] = cmd.cmd.jnt_pos[j] as f64;
             }
@@ -1047,7 +1235,7 @@ mod tests {
         k.msr.data.cmd_jnt_pos_fri_offset[2] = 0.01;
         let mut q = VecDeque::new();
         q.push_back(queue(move_cmd(5, THESIS_START_Q_RAD, 0.1, 1.0), &p));
-        let cmd = *core.cycle(&k.msr, 0, &mut q);
+        let cmd = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
         assert_eq!(core.state().servo_mode, servo_mode::MIRROR);
         let expect = k.msr.data.cmd_jnt_pos[2] + 0.01;
         assert!((cmd.cmd.jnt_pos[2] - expect).abs() < 1e-6);
@@ -1213,7 +1401,7 @@ mod tests {
         assert!(core.state().is_moving());
         k.msr.intf.quality = FRI_QUALITY_UNACCEPTABLE;
         k.msr.data.cmd_jnt_pos_fri_offset[0] = 0.001;
-        let cmd = *core.cycle(&k.msr, 0, &mut q);
+        let cmd = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
         assert_eq!(core.state().result, motion_result::ABORTED);
         assert_eq!(core.state().servo_mode, servo_mode::MIRROR);
         assert!(
@@ -1322,7 +1510,7 @@ mod tests {
         let before = *core.state();
         let last_cmd = core.cmd;
         // the same MSR again: same command, no cycle, no time
-        let again = *core.cycle(&sent, 0, &mut q);
+        let again = *core.cycle(&sent, 0, &mut k.stops, &mut q);
         assert_eq!(again.cmd.jnt_pos, last_cmd.cmd.jnt_pos);
         assert_eq!(again.head.refl_seq_count, sent.head.send_seq_count);
         assert_eq!(core.state().cycle, before.cycle);
@@ -1330,7 +1518,7 @@ mod tests {
         // an older one (reordered): also stale
         let mut old = k.msr;
         old.head.send_seq_count = old.head.send_seq_count.wrapping_sub(3);
-        core.cycle(&old, 0, &mut q);
+        core.cycle(&old, 0, &mut k.stops, &mut q);
         assert_eq!(core.state().stats.stale_msrs, 2);
         // one MSR lost: the next one advances robot time by two periods
         k.msr.head.send_seq_count = k.msr.head.send_seq_count.wrapping_add(1);
@@ -1368,7 +1556,7 @@ mod tests {
         let mut k = FakeKrc::new();
         let mut q = VecDeque::new();
         let mut core = ServoCore::new(p.clone());
-        let c = *core.cycle(&k.msr, 0, &mut q);
+        let c = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
         assert_eq!(
             c.cmd.cmd_flags,
             FRI_CMD_JNTPOS | FRI_CMD_JNTTRQ | FRI_CMD_JNTSTIFF | FRI_CMD_JNTDAMP
@@ -1378,8 +1566,337 @@ mod tests {
         p.control_mode = ControlMode::JointPosition;
         let mut core = ServoCore::new(p);
         k.fill();
-        let c = *core.cycle(&k.msr, 0, &mut q);
+        let c = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
         assert_eq!(c.cmd.cmd_flags, FRI_CMD_JNTPOS);
         assert_eq!(c.krl.int_data[14], 10);
+    }
+
+    /// Largest per-joint acceleration of the commanded velocities as a share of `lim`.
+    fn accel_ratio(states: &[RobotState], lim: &JointVector) -> f64 {
+        states
+            .windows(2)
+            .flat_map(|w| {
+                (0..JOINTS).map(move |j| {
+                    ((w[1].qd_cmd_radps[j] - w[0].qd_cmd_radps[j]) / T).abs() / lim[j]
+                })
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// A core in command mode, at rest.
+    fn commanding_core() -> (ServoParams, ServoCore, FakeKrc, VecDeque<QueuedCommand>) {
+        let p = params();
+        let mut core = ServoCore::new(p.clone());
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.step(&mut core, &mut q);
+        assert_eq!(core.state().servo_mode, servo_mode::COMMAND);
+        (p, core, k, q)
+    }
+
+    fn at(q: &JointVector, r: &JointVector) -> bool {
+        q.iter().zip(r).all(|(a, b)| (a - b).abs() < 1e-9)
+    }
+
+    #[test]
+    fn a_stop_in_the_same_cycle_as_a_queued_trajectory_wins() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        let q0 = k.q;
+        q.push_back(queue(move_cmd(7, k.q, 0.3, 2.0), &p));
+        k.stops.post(StopKind::Stop);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.reject_reason(), Some(RejectReason::StopLatched));
+        assert_eq!((s.result, s.result_id), (motion_result::REJECTED, 7));
+        assert_ne!(s.faults & fault::STOP_REQUESTED, 0);
+        assert_eq!(s.stats.stop_requests, 1);
+        assert_eq!(s.stats.last_stop_robot_time_ns, s.robot_time_ns);
+        for _ in 0..50 {
+            k.step(&mut core, &mut q);
+        }
+        assert!(at(&k.q, &q0), "nothing moved");
+    }
+
+    #[test]
+    fn a_stop_mid_motion_decelerates_within_the_stop_limits_and_latches() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        // a long move with an append queued behind it: the stop discards the append
+        let a = move_cmd(1, k.q, 0.6, 3.0);
+        let end = a.knots[1];
+        let mut b = MotionCommand::append(2, 1, u64::MAX);
+        let mut qe = end.q_rad;
+        qe[0] += 0.1;
+        b.push_knot(Knot::new(0.0, end.q_rad, [0.0; 7])).unwrap();
+        b.push_knot(Knot::new(1.0, qe, [0.0; 7])).unwrap();
+        q.push_back(queue(a, &p));
+        q.push_back(queue(b, &p));
+        for _ in 0..600 {
+            k.step(&mut core, &mut q);
+        }
+        let before = *core.state();
+        assert_eq!(
+            (before.result, before.chain_last_id),
+            (motion_result::RUNNING, 2)
+        );
+        k.stops.post(StopKind::Stop);
+        let first = k.step(&mut core, &mut q);
+        assert_eq!(
+            first.result,
+            motion_result::STOPPING,
+            "{}",
+            first.result_name()
+        );
+        assert_eq!(first.stop_cause, stop_cause::STOP_COMMAND);
+        assert_eq!(first.stats.last_stop_robot_time_ns, first.robot_time_ns);
+        assert_eq!(first.chain_last_id, 0, "the append is discarded");
+        let mut states = vec![before, first];
+        states.extend(run_until_idle(&mut k, &mut core, &mut q, 2000));
+        let last = states.last().unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause, last.result_id),
+            (motion_result::STOPPED, stop_cause::STOP_COMMAND, 1)
+        );
+        assert_ne!(last.faults & fault::STOP_REQUESTED, 0);
+        assert!(states.len() > 10, "a ramp, not a jump: {}", states.len());
+        let r = accel_ratio(&states, &p.stop_decel_radps2);
+        assert!(r <= 1.05, "peak deceleration {r} × the stop limit");
+        assert!(k.q[0] < end.q_rad[0] - 0.01, "stopped short of the goal");
+    }
+
+    #[test]
+    fn trajectories_are_rejected_stop_latched_until_ack_faults() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        k.stops.post(StopKind::Stop);
+        k.step(&mut core, &mut q);
+        q.push_back(queue(move_cmd(3, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            (s.reject_reason(), s.rejected_id),
+            (Some(RejectReason::StopLatched), 3)
+        );
+        // an Append continuing from rest, and a robot/motion Stop: neither gets past the latch
+        let mut b = MotionCommand::append(4, 3, u64::MAX);
+        b.push_knot(Knot::new(0.0, k.q, [0.0; 7])).unwrap();
+        b.push_knot(Knot::new(1.0, k.q, [0.0; 7])).unwrap();
+        q.push_back(queue(b, &p));
+        q.push_back(queue(MotionCommand::stop(5), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            (s.reject_reason(), s.rejected_id),
+            (Some(RejectReason::StopLatched), 4)
+        );
+        let s = k.step(&mut core, &mut q);
+        assert_ne!(
+            s.faults & fault::STOP_REQUESTED,
+            0,
+            "robot/motion Stop clears nothing"
+        );
+        k.stops.post(StopKind::AckFaults);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.faults, 0);
+        assert_eq!(s.stats.stop_requests, 2);
+        q.push_back(queue(move_cmd(6, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!((s.result, s.active_id), (motion_result::RUNNING, 6));
+        let states = run_until_idle(&mut k, &mut core, &mut q, 2000);
+        assert_eq!(states.last().unwrap().result, motion_result::FINISHED);
+    }
+
+    #[test]
+    fn hold_stops_smoothly_without_latching() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        q.push_back(queue(move_cmd(1, k.q, 0.6, 3.0), &p));
+        for _ in 0..600 {
+            k.step(&mut core, &mut q);
+        }
+        k.stops.post(StopKind::Hold);
+        let states = run_until_idle(&mut k, &mut core, &mut q, 2000);
+        let last = states.last().unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause),
+            (motion_result::STOPPED, stop_cause::HOLD_COMMAND)
+        );
+        assert_eq!(last.faults & fault::STOP_REQUESTED, 0);
+        assert!(accel_ratio(&states, &p.stop_decel_radps2) <= 1.05);
+        assert!(states.len() > 10, "a ramp, not a jump");
+        // the next trajectory runs at once
+        q.push_back(queue(move_cmd(2, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!((s.result, s.active_id), (motion_result::RUNNING, 2));
+    }
+
+    #[test]
+    fn ack_faults_clears_the_expired_and_guard_latches_and_nothing_else() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        let mut c = move_cmd(1, k.q, 0.6, 3.0);
+        c.valid_until_robot_time_ns = core.state().robot_time_ns + 500_000_000;
+        q.push_back(queue(c, &p));
+        let last = *run_until_idle(&mut k, &mut core, &mut q, 3000)
+            .last()
+            .unwrap();
+        assert_ne!(last.faults & fault::COMMAND_EXPIRED, 0);
+        k.stops.post(StopKind::AckFaults);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.faults, 0);
+        assert_eq!(
+            (s.result, s.stop_cause, s.result_id),
+            (last.result, last.stop_cause, last.result_id),
+            "the outcome of the last motion stays readable"
+        );
+        // a guard stop: GUARD latches, AckFaults clears it
+        let c = move_cmd(2, k.q, 0.2, 1.0).with_guard(ForceGuard::new(
+            guard_axis::NORM,
+            guard_frame::BASE,
+            5.0,
+        ));
+        q.push_back(queue(c, &p));
+        for _ in 0..100 {
+            k.step(&mut core, &mut q);
+        }
+        k.msr.data.est_ext_tcp_ft[0] = 8.0;
+        let s = *run_until_idle(&mut k, &mut core, &mut q, 2000)
+            .last()
+            .unwrap();
+        assert_eq!(s.result, motion_result::GUARD_TRIGGERED);
+        assert_ne!(s.faults & fault::GUARD, 0);
+        k.msr.data.est_ext_tcp_ft[0] = 0.0;
+        k.stops.post(StopKind::AckFaults);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.faults, 0);
+        assert_eq!(s.guard_triggered, 1, "the guard report stays");
+    }
+
+    #[test]
+    fn a_stop_on_robot_motion_no_longer_clears_faults() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        let mut c = move_cmd(1, k.q, 0.6, 3.0);
+        c.valid_until_robot_time_ns = core.state().robot_time_ns + 500_000_000;
+        q.push_back(queue(c, &p));
+        run_until_idle(&mut k, &mut core, &mut q, 3000);
+        let latched = core.state().faults;
+        assert_ne!(latched & fault::COMMAND_EXPIRED, 0);
+        q.push_back(queue(MotionCommand::stop(2), &p));
+        q.push_back(queue(MotionCommand::hold(3), &p));
+        let s = k.step(&mut core, &mut q);
+        assert!(q.is_empty(), "both consumed");
+        assert_eq!(
+            s.faults, latched,
+            "a robot/motion Stop neither clears nor latches"
+        );
+        // a new accepted trajectory clears the outcome bits, never STOP_REQUESTED
+        k.stops.post(StopKind::Stop);
+        k.step(&mut core, &mut q);
+        k.stops.post(StopKind::AckFaults);
+        k.step(&mut core, &mut q);
+        let mut c = move_cmd(4, k.q, 0.6, 3.0);
+        c.valid_until_robot_time_ns = core.state().robot_time_ns + 300_000_000;
+        q.push_back(queue(c, &p));
+        run_until_idle(&mut k, &mut core, &mut q, 3000);
+        assert_ne!(core.state().faults & fault::COMMAND_EXPIRED, 0);
+        k.stops.post(StopKind::Stop);
+        k.step(&mut core, &mut q);
+        // (latched: the next trajectory is rejected, so it cannot clear anything)
+        q.push_back(queue(move_cmd(5, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.reject_reason(), Some(RejectReason::StopLatched));
+        assert_ne!(s.faults & fault::STOP_REQUESTED, 0);
+        assert_ne!(s.faults & fault::COMMAND_EXPIRED, 0);
+    }
+
+    #[test]
+    fn an_accepted_trajectory_clears_only_the_outcome_bits() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        let mut c = move_cmd(1, k.q, 0.6, 3.0);
+        c.valid_until_robot_time_ns = core.state().robot_time_ns + 500_000_000;
+        q.push_back(queue(c, &p));
+        run_until_idle(&mut k, &mut core, &mut q, 3000);
+        // a rejected command latches COMMAND_REJECTED beside COMMAND_EXPIRED
+        let mut off = k.q;
+        off[1] += 0.1;
+        q.push_back(queue(move_cmd(2, off, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_ne!(s.faults & fault::COMMAND_EXPIRED, 0);
+        assert_ne!(s.faults & fault::COMMAND_REJECTED, 0);
+        q.push_back(queue(move_cmd(3, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.active_id, 3);
+        assert_eq!(s.faults, fault::COMMAND_REJECTED);
+    }
+
+    #[test]
+    fn a_stop_and_an_ack_in_the_same_cycle_leave_the_stop_latched() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        let mut c = move_cmd(1, k.q, 0.6, 3.0);
+        c.valid_until_robot_time_ns = core.state().robot_time_ns + 500_000_000;
+        q.push_back(queue(c, &p));
+        run_until_idle(&mut k, &mut core, &mut q, 3000);
+        k.stops.post(StopKind::Stop);
+        k.stops.post(StopKind::AckFaults);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            s.faults,
+            fault::STOP_REQUESTED,
+            "ack applied first, then the stop"
+        );
+        // a Hold and a Stop together: the latching stop
+        k.stops.post(StopKind::AckFaults);
+        k.step(&mut core, &mut q);
+        q.push_back(queue(move_cmd(2, k.q, 0.6, 3.0), &p));
+        for _ in 0..300 {
+            k.step(&mut core, &mut q);
+        }
+        k.stops.post(StopKind::Hold);
+        k.stops.post(StopKind::Stop);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.stop_cause, stop_cause::STOP_COMMAND);
+        assert_ne!(s.faults & fault::STOP_REQUESTED, 0);
+    }
+
+    /// A ring whose producer posts a stop request right before each entry becomes visible, the
+    /// way the servo's helper does: the request lands after the RT thread's first take.
+    struct RacyRing {
+        queue: VecDeque<QueuedCommand>,
+        mailbox: std::rc::Rc<std::cell::RefCell<StopRequests>>,
+        posts: std::cell::Cell<Option<StopKind>>,
+    }
+
+    impl CommandSource for RacyRing {
+        fn peek(&self) -> Option<&QueuedCommand> {
+            if let Some(k) = self.posts.take() {
+                self.mailbox.borrow_mut().post(k);
+            }
+            self.queue.front()
+        }
+        fn pop(&mut self) {
+            self.queue.pop_front();
+        }
+    }
+
+    struct SharedStops(std::rc::Rc<std::cell::RefCell<StopRequests>>);
+
+    impl StopSource for SharedStops {
+        fn take(&mut self) -> StopRequests {
+            self.0.borrow_mut().take()
+        }
+    }
+
+    #[test]
+    fn a_stop_posted_before_its_command_was_queued_is_applied_before_the_command() {
+        let (p, mut core, mut k, _) = commanding_core();
+        let mailbox = std::rc::Rc::new(std::cell::RefCell::new(StopRequests::default()));
+        let mut stops = SharedStops(mailbox.clone());
+        mailbox.borrow_mut().post(StopKind::Stop);
+        core.cycle(&k.msr, 0, &mut stops, &mut VecDeque::new());
+        k.fill();
+        // AckFaults then a trajectory, as a supervisor's `ack` + `start` would send them
+        let mut ring = RacyRing {
+            queue: VecDeque::from([queue(move_cmd(2, k.q, 0.1, 1.0), &p)]),
+            mailbox,
+            posts: std::cell::Cell::new(Some(StopKind::AckFaults)),
+        };
+        core.cycle(&k.msr, 0, &mut stops, &mut ring);
+        let s = core.state();
+        assert_eq!(s.reject_reason, 0, "{:?}", s.reject_reason());
+        assert_eq!((s.result, s.active_id), (motion_result::RUNNING, 2));
+        assert_eq!(s.faults, 0);
     }
 }

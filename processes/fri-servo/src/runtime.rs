@@ -4,9 +4,13 @@
 //! * `fri-servo-rt` — the only RT thread: pinned, prefaulted, SCHED_FIFO; blocks on the FRI socket
 //!   (timeout `recv_timeout_periods · T`), runs [`ServoCore::cycle`], answers the MSR's source,
 //!   records timing. No iceoryx2 call, no allocation (counted), no lock, no log.
-//! * `fri-servo-motion` — SCHED_OTHER: subscribes `robot/motion`, validates every trajectory's
-//!   shape (the expensive part of `validate_trajectory`) and pushes commands in order into the
-//!   preallocated SPSC ring.
+//! * `fri-servo-motion` — SCHED_OTHER: subscribes `robot/stop` and `robot/motion`. Every
+//!   iteration it first posts each `robot/stop` request into the stop mailbox
+//!   ([`crate::mailbox`]: an `AtomicU32` set of pending kinds + an `AtomicU64` count), then
+//!   validates every trajectory's shape (the expensive part of `validate_trajectory`) and pushes
+//!   commands in order into the preallocated SPSC ring; it drains `robot/stop` again before each
+//!   push and while it waits for a full ring, so no burst on `robot/motion` delays a stop. The RT
+//!   thread applies the mailbox before it acts on anything from the ring in the same cycle.
 //! * `fri-servo-state` — SCHED_OTHER: takes the newest `RobotState` from the triple buffer, adds
 //!   the commanded TCP position (shared kinematics) and percentile statistics, publishes
 //!   `robot/state`.
@@ -15,9 +19,11 @@
 use crate::alloc_count;
 use crate::core::{QueuedCommand, ServoCore, ServoParams};
 use crate::hist::{Histogram, Summary};
+use crate::mailbox::{StopPoster, stop_mailbox};
 use crate::spsc;
 use crate::triple;
 use anyhow::{Context, Result, anyhow};
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rt_config::realtime::{self, RtSetupReport, StepOutcome};
 use serde::Serialize;
@@ -25,9 +31,11 @@ use shared_types::clock::monotonic_ns;
 use shared_types::fri::{CMD_SIZE, MSR_SIZE, decode_msr, encode_cmd};
 use shared_types::ipc::{IpcSetup, cleanup_stale_nodes, create_node};
 use shared_types::kinematics::Lbr4;
+use shared_types::motion::MotionCommand;
 use shared_types::services::{ROBOT_MOTION_QUEUE, open_robot_motion, open_robot_state};
 use shared_types::state::{RobotState, servo_mode};
-use shared_types::trajectory::validate_shape;
+use shared_types::stop::{ROBOT_STOP_QUEUE, StopKind, StopRequest, open_robot_stop};
+use shared_types::trajectory::{TrajectoryLimits, validate_shape};
 use std::io::Write;
 use std::net::{IpAddr, SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -122,6 +130,8 @@ pub struct StatsReport {
     pub speed_override_cycles: u64,
     /// Commands the helper could not queue at once (ring full; it waited).
     pub ring_full_waits: u64,
+    /// Requests received on `robot/stop`.
+    pub stop_requests: u64,
     /// Latched fault bits at exit.
     pub faults: u32,
     /// PREEMPT_RT kernel.
@@ -155,6 +165,100 @@ fn spawn_named<F: FnOnce() -> T + Send + 'static, T: Send + 'static>(
         .stack_size(2 << 20)
         .spawn(f)
         .with_context(|| format!("unable to spawn thread {name}"))
+}
+
+/// The `fri-servo-motion` helper: `robot/stop` into the stop mailbox, `robot/motion` into the
+/// command ring. `robot/stop` is drained first every iteration and again after each motion
+/// command is received and before it is queued (also while it waits for a full ring), so a stop
+/// published before a command always reaches the RT thread before that command does, and no
+/// motion traffic delays a stop.
+struct CommandHelper {
+    stops: Subscriber<ipc::Service, StopRequest, ()>,
+    motion: Subscriber<ipc::Service, MotionCommand, ()>,
+    poster: StopPoster,
+    shared: Arc<Shared>,
+    limits: TrajectoryLimits,
+    kin: Lbr4,
+}
+
+impl CommandHelper {
+    fn run(&self, mut ring: spsc::Producer<QueuedCommand>) {
+        while !self.shared.helpers_stop.load(Ordering::Relaxed) {
+            let mut got = self.drain_stops();
+            while let Ok(Some(sample)) = self.motion.receive() {
+                got = true;
+                if !self.queue(sample.payload(), &mut ring) {
+                    return;
+                }
+            }
+            if !got {
+                std::thread::sleep(Duration::from_micros(300));
+            }
+        }
+    }
+
+    /// Posts every pending `robot/stop` request; true if there was one. An unknown kind counts as
+    /// a `Stop` (the stop channel fails closed).
+    fn drain_stops(&self) -> bool {
+        let mut got = false;
+        loop {
+            match self.stops.receive() {
+                Ok(Some(sample)) => {
+                    got = true;
+                    let r = sample.payload();
+                    let kind = r.kind().unwrap_or(StopKind::Stop);
+                    self.poster.post(kind);
+                    tracing::info!(
+                        kind = ?kind,
+                        raw_kind = r.kind,
+                        origin = %r.origin_text(),
+                        seq = r.seq,
+                        "robot/stop request"
+                    );
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!("unable to receive from robot/stop since {e:?}");
+                    break;
+                }
+            }
+        }
+        got
+    }
+
+    /// Validates the shape and pushes `cmd` into the ring, waiting while it is full; false when
+    /// the servo shuts down meanwhile.
+    fn queue(&self, cmd: &MotionCommand, ring: &mut spsc::Producer<QueuedCommand>) -> bool {
+        let period = self.shared.period_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        let shape = if cmd.carries_knots() {
+            validate_shape(cmd, &self.limits, &self.kin, period)
+                .err()
+                .map_or(0, |r| r.reason.code())
+        } else {
+            0
+        };
+        let received = monotonic_ns();
+        let mut waited = false;
+        loop {
+            // a stop published before this command goes into the mailbox before it is queued
+            self.drain_stops();
+            if ring.try_push_with(|slot| {
+                slot.cmd = *cmd;
+                slot.shape = shape;
+                slot.received_wall_ns = received;
+            }) {
+                return true;
+            }
+            if !waited {
+                self.shared.ring_full_waits.fetch_add(1, Ordering::Relaxed);
+                waited = true;
+            }
+            if self.shared.helpers_stop.load(Ordering::Relaxed) {
+                return false;
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
 }
 
 /// Runs the servo until SIGINT/SIGTERM (or `max_cycles`); returns the statistics.
@@ -201,8 +305,8 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         helpers_stop: AtomicBool::new(false),
         ring_full_waits: AtomicU64::new(0),
     });
-    let (mut ring_tx, ring_rx) =
-        spsc::channel(cfg.servo.command_ring_capacity, QueuedCommand::default);
+    let (ring_tx, ring_rx) = spsc::channel(cfg.servo.command_ring_capacity, QueuedCommand::default);
+    let (stop_tx, stop_rx) = stop_mailbox();
     let (mut state_w, mut state_r) = triple::triple(RobotState {
         period_s,
         ..RobotState::default()
@@ -220,15 +324,21 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         spawn_named("fri-servo-motion", move || {
             let setup = (|| -> Result<_, String> {
                 let node = create_node(&ipc_cfg, "fri-servo-motion").map_err(|e| e.to_string())?;
+                let stop_svc = open_robot_stop(&node).map_err(|e| e.to_string())?;
+                let stops = stop_svc
+                    .subscriber_builder()
+                    .buffer_size(ROBOT_STOP_QUEUE)
+                    .create()
+                    .map_err(|e| format!("unable to subscribe robot/stop since {e:?}"))?;
                 let svc = open_robot_motion(&node).map_err(|e| e.to_string())?;
                 let sub = svc
                     .subscriber_builder()
                     .buffer_size(ROBOT_MOTION_QUEUE)
                     .create()
                     .map_err(|e| format!("unable to subscribe robot/motion since {e:?}"))?;
-                Ok((node, svc, sub))
+                Ok((node, stop_svc, svc, stops, sub))
             })();
-            let (_node, _svc, sub) = match setup {
+            let (_node, _stop_svc, _svc, stops, sub) = match setup {
                 Ok(v) => {
                     let _ = ready.send(Ok("motion"));
                     v
@@ -238,40 +348,15 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                     return;
                 }
             };
-            while !shared.helpers_stop.load(Ordering::Relaxed) {
-                let mut got = false;
-                while let Ok(Some(sample)) = sub.receive() {
-                    got = true;
-                    let cmd = sample.payload();
-                    let period = shared.period_ns.load(Ordering::Relaxed) as f64 * 1e-9;
-                    let shape = if cmd.carries_knots() {
-                        validate_shape(cmd, &limits, &kin, period)
-                            .err()
-                            .map_or(0, |r| r.reason.code())
-                    } else {
-                        0
-                    };
-                    let received = monotonic_ns();
-                    let mut waited = false;
-                    while !ring_tx.try_push_with(|slot| {
-                        slot.cmd = *cmd;
-                        slot.shape = shape;
-                        slot.received_wall_ns = received;
-                    }) {
-                        if !waited {
-                            shared.ring_full_waits.fetch_add(1, Ordering::Relaxed);
-                            waited = true;
-                        }
-                        if shared.helpers_stop.load(Ordering::Relaxed) {
-                            return;
-                        }
-                        std::thread::sleep(Duration::from_micros(200));
-                    }
-                }
-                if !got {
-                    std::thread::sleep(Duration::from_micros(300));
-                }
-            }
+            let helper = CommandHelper {
+                stops,
+                motion: sub,
+                poster: stop_tx,
+                shared,
+                limits,
+                kin,
+            };
+            helper.run(ring_tx);
         })?
     };
     let publisher = {
@@ -401,6 +486,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         }
         let mut core = ServoCore::new(params);
         let mut ring_rx = ring_rx;
+        let mut stop_rx = stop_rx;
         let mut buf = [0u8; 2048];
         let mut out = [0u8; CMD_SIZE];
         let mut counters = RtCounters::default();
@@ -463,7 +549,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
             }
             last_rx = Some(t_rx);
             first_rx.get_or_insert(t_rx);
-            let cmd = core.cycle(&msr, t_rx, &mut ring_rx);
+            let cmd = core.cycle(&msr, t_rx, &mut stop_rx, &mut ring_rx);
             encode_cmd(cmd, &mut out);
             // compute time = MSR received → CMD ready to send (the send syscall itself can be
             // preempted by the woken peer on a busy host and is seen in the KRC's answer latency)
@@ -534,6 +620,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         commands_rejected: st.stats.commands_rejected,
         speed_override_cycles: st.stats.speed_override_cycles,
         ring_full_waits: shared.ring_full_waits.load(Ordering::Relaxed),
+        stop_requests: st.stats.stop_requests,
         faults: st.faults,
         preempt_rt: checks.kernel.preempt_rt,
         policy: policy.into(),
