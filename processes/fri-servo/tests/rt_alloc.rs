@@ -1,13 +1,15 @@
 //! Counting-allocator test (issue 2 §4): the servo runs in this process, whose global allocator
 //! counts the RT thread's allocator calls; a fake KRC drives thousands of cycles over real UDP
 //! while an iceoryx2 motion peer (a separate process) sends trajectories and is SIGKILLed and
-//! restarted. Asserts zero allocations on the RT thread.
+//! restarted, and this test sends `Stop`, `AckFaults` and `Hold` on `robot/stop` in between.
+//! Asserts zero allocations on the RT thread.
 
 use fri_servo::alloc_count::{self, CountingAlloc};
 use fri_servo::runtime::{self, ServoOptions};
 use fri_servo::testkit::FakeKrc;
 use rt_config::KrlConvention;
-use shared_types::ipc::IpcSetup;
+use shared_types::ipc::{IpcSetup, create_node};
+use shared_types::stop::{StopKind, StopRequest, open_robot_stop};
 use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -62,6 +64,10 @@ fn rt_thread_allocates_nothing_while_a_peer_is_killed_and_restarted() {
         krc.step_until(200, |k| k.in_command_mode()),
         "servo took command mode"
     );
+    let node = create_node(&IpcSetup::new(&prefix).config().unwrap(), "rt-alloc-stop").unwrap();
+    let stop_svc = open_robot_stop(&node).unwrap();
+    let stop_pub = stop_svc.publisher_builder().create().unwrap();
+    let mut stops_sent = 0u64;
     let mut peer = spawn_peer(&prefix);
     let mut kills = 0;
     let mut moved = 0.0_f64;
@@ -75,6 +81,19 @@ fn rt_thread_allocates_nothing_while_a_peer_is_killed_and_restarted() {
             peer.wait().unwrap();
             kills += 1;
             peer = spawn_peer(&prefix);
+        }
+        // mid-motion: a latching stop, its acknowledgement, a hold
+        let stop = match i % 1000 {
+            300 => Some(StopKind::Stop),
+            450 => Some(StopKind::AckFaults),
+            700 => Some(StopKind::Hold),
+            _ => None,
+        };
+        if let Some(kind) = stop {
+            stops_sent += 1;
+            stop_pub
+                .send_copy(StopRequest::new(kind, stops_sent, "rt_alloc"))
+                .unwrap();
         }
         if i % 4 == 0 {
             // give the peer (a normal process) wall time to think; the clock is ours
@@ -101,6 +120,10 @@ fn rt_thread_allocates_nothing_while_a_peer_is_killed_and_restarted() {
         report.commands_received
     );
     assert!(moved > 0.01, "the arm moved: {moved}");
+    assert_eq!(
+        report.stop_requests, stops_sent,
+        "every robot/stop request reached the RT thread"
+    );
     assert_eq!(
         missed_during_run, 0,
         "every MSR answered, also during the kills"
