@@ -6,7 +6,10 @@
 //!   `supervisor ctl stop` sends, so a hung or dead supervisor cannot move the arm again after an
 //!   operator's stop.
 //! * `Hold` — a smooth stop without a latch (the supervisor's `pause`).
-//! * `AckFaults` — clears the latched faults (the only way to clear them).
+//! * `AckFaults` — clears every latched fault bit and nothing else (the only way to clear
+//!   `STOP_REQUESTED`; a `Stop` on `robot/motion` clears nothing). A `Stop` and an `AckFaults`
+//!   that reach the servo in the same cycle leave the stop latched.
+//! * A request of an unknown kind counts as a `Stop` at the servo (the stop channel fails closed).
 //!
 //! ```
 //! use shared_types::stop::{StopKind, StopRequest};
