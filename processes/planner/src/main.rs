@@ -1,5 +1,6 @@
-//! `planner`: grasp and placement planning — one-shot tools, the evaluation, the benchmark and
-//! the `planner/grasp` + `planner/place` server.
+//! `planner`: grasp and placement planning — one-shot tools and the `planner/grasp` +
+//! `planner/place` server. (The evaluation and the grasp benchmark are `tidyarm-sim eval-grasp`
+//! and `tidyarm-sim bench-grasp`.)
 
 use clap::{Parser, Subcommand};
 
@@ -14,12 +15,8 @@ struct Cli {
 enum Cmd {
     /// Plan a grasp from one frame (or two for heights); writes grasp.json and overlay.png.
     Grasp(planner::grasp::cli::GraspArgs),
-    /// Evaluate a method on scenarios with the simulator's renderer, judge and oracle.
-    EvalGrasp(planner::eval::EvalArgs),
     /// The planner process: planner/grasp (and planner/place) servers over iceoryx2.
     Serve(planner::serve::ServeArgs),
-    /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
-    BenchGrasp(planner::bench::BenchArgs),
     /// Place a stream of boxes on the tray (online, skip semantics); JSON with --json.
     Place(planner::place::cli::PlaceArgs),
     /// The placement benchmark on Bischoff–Ratcliff classes; writes report.json/md and SVGs.
@@ -39,9 +36,7 @@ fn main() -> anyhow::Result<()> {
         .init();
     match cli.cmd {
         Cmd::Grasp(a) => planner::grasp::cli::run(&a),
-        Cmd::EvalGrasp(a) => planner::eval::run_cli(&a),
         Cmd::Serve(a) => planner::serve::run(&a),
-        Cmd::BenchGrasp(a) => planner::bench::run(&a),
         Cmd::Place(a) => planner::place::cli::run_place(&a),
         Cmd::PlaceBench(a) => planner::place::cli::run_bench(&a),
         Cmd::BrInstance(a) => planner::place::cli::run_br_instance(&a),

@@ -1,16 +1,15 @@
 //! The improved method on frames of the simulator's renderer where the thesis threshold sees an
-//! object only by its print, its wall or its shadow: trials of `planner eval-grasp` rebuilt from
-//! the `object_pose` of their report.
+//! object only by its print, its wall or its shadow: trials of `tidyarm-sim eval-grasp` rebuilt
+//! from the `object_pose` of their report.
 
 use nalgebra::{Isometry3, Translation3};
 use opencv::core::Mat;
-use planner::eval::{planner_camera, trial_seed};
 use planner::grasp::plan::{self, Frame, GraspPlan, Method, Params};
-use planner::vision::camera::Camera;
+use planner::vision::camera::{Camera, planner_camera};
 use planner::vision::image::{self, RawFormat};
 use robot_sim::judge::{self, Grasp, JudgeParams, robust};
 use robot_sim::render::{self, RenderOptions};
-use robot_sim::scene::Scene;
+use robot_sim::scene::{Scene, trial_seed};
 use std::path::PathBuf;
 
 fn repo() -> PathBuf {
@@ -38,7 +37,7 @@ fn posed_scenario(name: &str, pose: [f64; 3]) -> PathBuf {
     file
 }
 
-/// A trial of `planner eval-grasp` rebuilt: the scenario with the trial's object pose and seed,
+/// A trial of `tidyarm-sim eval-grasp` rebuilt: the scenario with the trial's object pose and seed,
 /// its two rendered frames and the planner's cameras.
 struct Trial {
     cfg: rt_config::Config,

@@ -375,6 +375,42 @@ impl Camera {
     }
 }
 
+/// The planner's idea of the camera at joints `q`: the calibrated intrinsics of `[camera]` and the
+/// calibrated hand-eye on the flange pose, moved by `shift_m` along the camera's x axis (the
+/// second view of the stereo baseline).
+pub fn planner_camera(
+    cfg: &rt_config::Config,
+    q: &[f64; 7],
+    shift_m: f64,
+) -> Result<Camera, CameraError> {
+    let json = planner_camera_json(cfg, q, shift_m);
+    let c = &cfg.camera;
+    Camera::new(
+        &json,
+        cfg.cell.table.t_base_table.isometry(),
+        c.width,
+        c.height,
+        "config [camera]",
+    )
+}
+
+/// The `camera` object of [`planner_camera`], as `planner grasp --camera-pose` reads it.
+pub fn planner_camera_json(cfg: &rt_config::Config, q: &[f64; 7], shift_m: f64) -> CameraJson {
+    let arm = shared_types::kinematics::Lbr4::default();
+    let t = arm.fk_flange(q)
+        * cfg.camera.t_flange_camera.isometry()
+        * Isometry3::from(Translation3::new(shift_m, 0.0, 0.0));
+    let c = &cfg.camera;
+    CameraJson {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        dist: c.dist,
+        t_base_camera: CameraJson::matrix_of(&t),
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;

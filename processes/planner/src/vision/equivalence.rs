@@ -175,8 +175,8 @@ fn rendered_frames_model_and_plan_identically() {
     let baseline = params.grasp.stereo_baseline_m;
     let cam_true2 =
         cam_true * nalgebra::Isometry3::from(nalgebra::Translation3::new(baseline, 0.0, 0.0));
-    let cam1 = crate::eval::planner_camera(&cfg, &q, 0.0).unwrap();
-    let cam2 = crate::eval::planner_camera(&cfg, &q, baseline).unwrap();
+    let cam1 = crate::vision::camera::planner_camera(&cfg, &q, 0.0).unwrap();
+    let cam2 = crate::vision::camera::planner_camera(&cfg, &q, baseline).unwrap();
     let mut total = 0;
     for (file, n_obj, frames) in [
         ("scenarios/thesis/black-block.toml", 1, 1u64),

@@ -308,6 +308,15 @@ impl Scene {
     }
 }
 
+/// The scene seed of trial `trial` of a scenario with seed `base` (its poses and frame noise in
+/// `tidyarm-sim eval-grasp`, and in tests that rebuild one of its trials).
+pub fn trial_seed(base: u64, trial: u32) -> u64 {
+    let mut z = base ^ (u64::from(trial) + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
 /// Where the camera sees the table, used to draw random poses inside the view.
 pub struct ViewRegion {
     /// Table-frame bounds `[xmin, ymin, xmax, ymax]` to sample positions from.

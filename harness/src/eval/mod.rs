@@ -1,18 +1,17 @@
-//! `planner eval-grasp`: for every scenario object and trial a new seeded random pose, a frame
+//! `tidyarm-sim eval-grasp`: for every scenario object and trial a new seeded random pose, a frame
 //! rendered by the simulator's renderer (and for `improved` a second frame from the start pose
 //! shifted by the stereo baseline), a plan, the simulator's robust judge of the planned grasp and
 //! the oracle's verdict. Writes `report.json`, `report.md`, an SVG chart, the raw frames
 //! (`frames/`) and the overlays (`overlays/`).
 
-use crate::grasp::plan::{self, Frame, GraspPlan, Method, Params};
-use crate::vision::camera::{Camera, CameraJson};
-use crate::vision::{image, overlay};
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Translation3};
-use opencv::prelude::*;
+use planner::grasp::plan::{self, Frame, GraspPlan, Method, Params};
+use planner::vision::camera::{planner_camera, planner_camera_json};
+use planner::vision::{image, overlay};
 use robot_sim::judge::{self, Grasp, JudgeObject, JudgeParams, oracle, robust};
 use robot_sim::render::{self, RenderOptions};
-use robot_sim::scene::{Scene, placement};
+use robot_sim::scene::{Scene, placement, trial_seed};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -20,7 +19,7 @@ use std::time::Instant;
 
 pub mod diag;
 
-/// Arguments of `planner eval-grasp`.
+/// Arguments of `tidyarm-sim eval-grasp`.
 #[derive(Debug, clap::Args)]
 pub struct EvalArgs {
     #[arg(long, default_value = "config/tidyarm.toml")]
@@ -183,15 +182,6 @@ fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// Mixes a scenario seed with a trial number.
-/// The scene seed of trial `trial` of a scenario with seed `base` (its poses and frame noise).
-pub fn trial_seed(base: u64, trial: u32) -> u64 {
-    let mut z = base ^ (u64::from(trial) + 1).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
 fn stats(v: &[f64]) -> Stats {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
@@ -212,36 +202,6 @@ fn stats(v: &[f64]) -> Stats {
         },
         max: s.last().copied().unwrap_or(0.0),
         n: s.len(),
-    }
-}
-
-/// The planner's idea of the camera: calibrated intrinsics and hand-eye on the measured flange.
-pub fn planner_camera(cfg: &rt_config::Config, q: &[f64; 7], shift_m: f64) -> Result<Camera> {
-    let json = planner_camera_json(cfg, q, shift_m);
-    let c = &cfg.camera;
-    Ok(Camera::new(
-        &json,
-        cfg.cell.table.t_base_table.isometry(),
-        c.width,
-        c.height,
-        "config [camera]",
-    )?)
-}
-
-/// The `camera` object of [`planner_camera`], as `planner grasp --camera-pose` reads it.
-pub fn planner_camera_json(cfg: &rt_config::Config, q: &[f64; 7], shift_m: f64) -> CameraJson {
-    let arm = shared_types::kinematics::Lbr4::default();
-    let t = arm.fk_flange(q)
-        * cfg.camera.t_flange_camera.isometry()
-        * Isometry3::from(Translation3::new(shift_m, 0.0, 0.0));
-    let c = &cfg.camera;
-    CameraJson {
-        fx: c.fx,
-        fy: c.fy,
-        cx: c.cx,
-        cy: c.cy,
-        dist: c.dist,
-        t_base_camera: CameraJson::matrix_of(&t),
     }
 }
 
@@ -362,20 +322,12 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
         let base = match render::load_scene(&cfg, file) {
             Ok(s) => s,
             Err(e) if e.is_dataset_missing() => {
-                eprintln!("eval-grasp: skipped {}: {e}", file.display());
+                tracing::warn!("eval-grasp: skipped {}: {e}", file.display());
                 skipped.push(file.display().to_string());
                 continue;
             }
             Err(e) => return Err(e.into()),
         };
-        if !base.random_poses
-            && base.objects.len() > 1
-            && file
-                .file_name()
-                .is_some_and(|n| n.to_string_lossy().contains("prototype"))
-        {
-            // the eight-object prototype run is a pick-and-place scenario, not a grasp trial set
-        }
         let stem = file
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
@@ -434,8 +386,8 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                 if let Some(s) = &second {
                     s.write_png(&frames_dir.join(format!("{tag}-b.png")))?;
                 }
-                let mut mt = crate::vision::model::ModelTimings::default();
-                let models = crate::vision::model::model_objects(&g1, &params.grasp, &mut mt)?;
+                let mut mt = planner::vision::model::ModelTimings::default();
+                let models = planner::vision::model::model_objects(&g1, &params.grasp, &mut mt)?;
                 let contours: Vec<_> = models.into_iter().map(|m| m.contour).collect();
                 let ov = overlay::draw(&g1, &p, &contours)?;
                 overlay::write_png(&overlays_dir.join(format!("{tag}.png")), &ov)?;
@@ -507,7 +459,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     .as_deref()
                     .map(|f| diag::iou(f, &objs[ti].polygon_m, 0.0005));
                 let footprint_shift_m = est_poly.as_deref().map(|f| {
-                    let c = crate::grasp::geom::centroid(f);
+                    let c = planner::grasp::geom::centroid(f);
                     [c[0] - truth_c[0], c[1] - truth_c[1]]
                 });
                 if !a.no_images {
@@ -557,7 +509,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
         }
         let last: Vec<&TrialRecord> = records.iter().filter(|r| r.scenario == stem).collect();
         let s = last.iter().filter(|r| r.success).count();
-        eprintln!(
+        tracing::info!(
             "eval-grasp [{}/{}] {} ({}): {}/{} successes, {:.0} s elapsed",
             fi + 1,
             n_files,
@@ -838,7 +790,7 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
     Ok(())
 }
 
-/// Runs `planner eval-grasp` and prints the summary JSON.
+/// Runs `tidyarm-sim eval-grasp` and prints the summary JSON.
 pub fn run_cli(a: &EvalArgs) -> Result<()> {
     let r = run(a)?;
     println!(
@@ -850,9 +802,4 @@ pub fn run_cli(a: &EvalArgs) -> Result<()> {
         }))?
     );
     Ok(())
-}
-
-#[allow(dead_code)]
-fn _assert_mat(m: &opencv::core::Mat) -> i32 {
-    m.rows()
 }

@@ -2,12 +2,12 @@
 //! shadows, texture, noise): their silhouettes hold their walls, which must not pull the height
 //! towards the table.
 
-use planner::eval::{self, EvalArgs};
 use planner::grasp::plan::Method;
 use std::path::PathBuf;
+use tidyarm_harness::eval::{self, EvalArgs};
 
 fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 fn median_height_error(scenario: &str, trials: u32) -> (f64, Vec<f64>) {

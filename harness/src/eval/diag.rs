@@ -2,8 +2,8 @@
 //! true polygon (IoU, centroid shift), and a to-scale drawing of truth, estimate and the planned
 //! jaws (`overlays/<tag>-<object>-geom.svg`), so a failure can be read off the picture.
 
-use crate::grasp::geom::{self, P2};
-use crate::grasp::quality::Jaws;
+use planner::grasp::geom::{self, P2};
+use planner::grasp::quality::Jaws;
 use robot_sim::judge::Grasp;
 
 /// Areas (m²) of `a` and of `a ∩ b` for two simple polygons, by sampling a grid of `res` metres

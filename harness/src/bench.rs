@@ -1,16 +1,15 @@
-//! `planner bench-grasp`: single-threaded (`opencv::core::set_num_threads(1)`) modelling +
+//! `tidyarm-sim bench-grasp`: single-threaded (`opencv::core::set_num_threads(1)`) modelling +
 //! planning time per 640×480 frame for both methods, median and p99, on rendered scenes with 1
 //! and 6 objects; the same through a `planner serve` round trip over iceoryx2; and, beside it,
 //! a straightforward Python + OpenCV implementation of the thesis pipeline on the same frames
-//! (`processes/planner/bench/thesis_pipeline.py`).
+//! (`harness/bench/thesis_pipeline.py`).
 
-use crate::eval::planner_camera;
-use crate::grasp::plan::{self, Frame, Method, Params};
-use crate::serve::{ServeOptions, run_grasp_server};
-use crate::vision::camera::{Camera, CameraJson};
-use crate::vision::image;
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, Translation3};
+use planner::grasp::plan::{self, Frame, Method, Params};
+use planner::serve::{ServeOptions, run_grasp_server};
+use planner::vision::camera::{Camera, CameraJson, planner_camera};
+use planner::vision::image;
 use robot_sim::render::{self, RenderOptions};
 use robot_sim::scene::placement;
 use serde::Serialize;
@@ -23,7 +22,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Arguments of `planner bench-grasp`.
+/// Arguments of `tidyarm-sim bench-grasp`.
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     #[arg(long, default_value = "config/tidyarm.toml")]
@@ -173,7 +172,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
             )?;
             frames.push((g1, g2, img.data.clone()));
         }
-        eprintln!("bench-grasp: rendered {} frames of {name}", a.frames);
+        tracing::info!("bench-grasp: rendered {} frames of {name}", a.frames);
         scenes.push(Scene {
             name,
             objects: n_obj,
@@ -255,9 +254,12 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 }
             }
             let t = timing(sc.name, label, v);
-            eprintln!(
+            tracing::info!(
                 "bench-grasp: {} {}: median {:.2} ms, p99 {:.2} ms",
-                t.scene, t.method, t.median_ms, t.p99_ms
+                t.scene,
+                t.method,
+                t.median_ms,
+                t.p99_ms
             );
             stages.push(st.summary(sc.name, label));
             results.push(t);
@@ -273,9 +275,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
     // Python + OpenCV
     let mut python = serde_json::Value::Null;
     if !a.no_python {
-        let mut script = cfg
-            .repo_root()
-            .join("processes/planner/bench/thesis_pipeline.py");
+        let mut script = cfg.repo_root().join("harness/bench/thesis_pipeline.py");
         if !script.exists() {
             script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench/thesis_pipeline.py");
         }
@@ -290,11 +290,11 @@ pub fn run(a: &BenchArgs) -> Result<()> {
                 python = serde_json::from_slice(&o.stdout)
                     .context("unable to parse the Python benchmark's JSON")?;
             }
-            Ok(o) => eprintln!(
+            Ok(o) => tracing::warn!(
                 "bench-grasp: Python benchmark failed: {}",
                 String::from_utf8_lossy(&o.stderr)
             ),
-            Err(e) => eprintln!("bench-grasp: unable to run python3 since {e}"),
+            Err(e) => tracing::warn!("bench-grasp: unable to run python3 since {e}"),
         }
     }
     // agreement between the Rust and Python thesis pipelines
@@ -629,9 +629,12 @@ fn serve_round_trips(
                     }
                 }
                 let t = timing(sc.name, label, v);
-                eprintln!(
+                tracing::info!(
                     "bench-grasp: serve {} {}: median {:.2} ms, p99 {:.2} ms",
-                    t.scene, t.method, t.median_ms, t.p99_ms
+                    t.scene,
+                    t.method,
+                    t.median_ms,
+                    t.p99_ms
                 );
                 out.push(t);
             }

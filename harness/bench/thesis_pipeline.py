@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The thesis grasp pipeline, straightforwardly in Python + OpenCV, on the frames that
-`planner bench-grasp` rendered (frames/index.json), for the runtime comparison.
+`tidyarm-sim bench-grasp` rendered (frames/index.json), for the runtime comparison.
 
 adaptive mean threshold 5x5 (BINARY_INV, offset C) -> CLOSE 5x5 -> external contours ->
 min-area rectangle -> per object: contour pixels, HoughLinesP with both thesis parameter sets ->

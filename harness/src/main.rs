@@ -1,0 +1,37 @@
+//! `tidyarm-sim`: the simulated cell's launcher and the simulator-only tools.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "tidyarm-sim",
+    about = "tidyarm simulation harness: the simulated cell and simulator-only tools"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Evaluate a method on scenarios with the simulator's renderer, judge and oracle.
+    EvalGrasp(tidyarm_harness::eval::EvalArgs),
+    /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
+    BenchGrasp(tidyarm_harness::bench::BenchArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    match cli.cmd {
+        Cmd::EvalGrasp(a) => tidyarm_harness::eval::run_cli(&a),
+        Cmd::BenchGrasp(a) => tidyarm_harness::bench::run(&a),
+    }
+}
