@@ -44,16 +44,9 @@ fn read_text(p: &str) -> Option<String> {
 }
 
 fn host_info() -> Value {
-    let uname = |flag: &str| {
-        std::process::Command::new("uname")
-            .arg(flag)
-            .output()
-            .ok()
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-            .unwrap_or_default()
-    };
-    let release = uname("-r");
-    let version = uname("-v");
+    // what `uname -r` and `uname -v` print, without starting a process (scripts/check-deps)
+    let release = read_text("/proc/sys/kernel/osrelease").unwrap_or_default();
+    let version = read_text("/proc/sys/kernel/version").unwrap_or_default();
     let rt_sys = read_text("/sys/kernel/realtime").map(|s| s == "1");
     let preempt_rt = rt_sys.unwrap_or(false) || version.contains("PREEMPT_RT");
     let cpus = std::thread::available_parallelism().map_or(0, |n| n.get());
