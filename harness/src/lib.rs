@@ -3,8 +3,11 @@
 //!
 //! * [`eval`] — `tidyarm-sim eval-grasp`: a grasp method against the simulator's renderer, judge
 //!   and oracle;
-//! * [`bench`] — `tidyarm-sim bench-grasp`: single-threaded planning time, the `planner/grasp`
-//!   round trip and the Python peer of the thesis pipeline.
+//! * [`mod@bench`] — `tidyarm-sim bench-grasp`: single-threaded planning time, the `planner/grasp`
+//!   round trip and the Python peer of the thesis pipeline;
+//! * [`cell`] — the simulated cell: robot-sim and the production processes, each started with
+//!   its systemd unit's arguments; `tidyarm-sim cell` runs one until SIGINT/SIGTERM.
 
 pub mod bench;
+pub mod cell;
 pub mod eval;

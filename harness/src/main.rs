@@ -14,6 +14,9 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Run a simulated cell (robot-sim + fri-servo, camera-grabber, planner with their units'
+    /// arguments) until SIGINT/SIGTERM; prints {"prefix", "config", "pg70"} when ready.
+    Cell(tidyarm_harness::cell::cli::CellArgs),
     /// Evaluate a method on scenarios with the simulator's renderer, judge and oracle.
     EvalGrasp(tidyarm_harness::eval::EvalArgs),
     /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
@@ -31,6 +34,7 @@ fn main() -> anyhow::Result<()> {
         )
         .init();
     match cli.cmd {
+        Cmd::Cell(a) => tidyarm_harness::cell::cli::run(&a),
         Cmd::EvalGrasp(a) => tidyarm_harness::eval::run_cli(&a),
         Cmd::BenchGrasp(a) => tidyarm_harness::bench::run(&a),
     }

@@ -11,8 +11,8 @@ fn run(args: &[&str]) -> (bool, String) {
         .current_dir(&repo)
         .output()
         .expect("scripts/check-deps runs");
-    let text = String::from_utf8_lossy(&out.stdout).into_owned()
-        + &String::from_utf8_lossy(&out.stderr);
+    let text =
+        String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr);
     (out.status.success(), text)
 }
 
