@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
+use tidyarm_harness::cell::unit::{Substitutions, UnitCommand, shipped};
 use tidyarm_harness::cell::{CellProcess, Clock, SimCell, SimCellOptions};
 
 fn repo() -> PathBuf {
@@ -174,9 +175,33 @@ fn a_restarted_planner_serves_again_and_its_first_log_is_kept() {
     let out = out_dir("restart");
     let mut cell = SimCell::start(
         SimCellOptions::new(repo().join("config/tidyarm.toml"), &out)
-            .prefix(IpcSetup::unique_for_test("harness_cell_restart").prefix),
+            .prefix(IpcSetup::unique_for_test("harness_cell_restart").prefix)
+            .extra_args(CellProcess::Planner, ["--keep", "16"]),
     )
     .expect("the cell starts on an empty table");
+    // the planner runs its unit's command line with the cell's paths, plus the extra arguments
+    let line = cell.command_line(CellProcess::Planner);
+    let unit = UnitCommand::parse(shipped::PLANNER.0, shipped::PLANNER.1).unwrap();
+    let (exe, args) = unit
+        .resolve(&Substitutions {
+            bin_dir: PathBuf::from(line.split(' ').next().unwrap())
+                .parent()
+                .unwrap()
+                .to_path_buf(),
+            config: out.join("cell.toml"),
+            ipc_config: cell.ipc_config().to_path_buf(),
+        })
+        .unwrap();
+    let expected: Vec<String> = std::iter::once(exe.display().to_string())
+        .chain(args.iter().map(|a| a.to_string_lossy().into_owned()))
+        .chain(["--keep".to_string(), "16".to_string()])
+        .collect();
+    assert_eq!(line, expected.join(" "));
+    assert!(
+        line.contains(&out.join("cell.toml").display().to_string()),
+        "{line}"
+    );
+    assert!(!line.contains("--prefix"), "{line}");
     let first = cell.pid(CellProcess::Planner);
     let second = cell.restart(CellProcess::Planner).expect("restarted");
     assert_ne!(first, second);

@@ -588,6 +588,11 @@ impl SimCell {
         self.group.get(self.id(p)).signal(sig);
     }
 
+    /// `p`'s command line (`exe arg arg …`), as started.
+    pub fn command_line(&self, p: CellProcess) -> String {
+        self.group.get(self.id(p)).spec().command_line()
+    }
+
     /// `p`'s pid (0 once reaped).
     pub fn pid(&self, p: CellProcess) -> u32 {
         self.group.get(self.id(p)).pid()
