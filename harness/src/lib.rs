@@ -1,0 +1,13 @@
+//! `tidyarm-sim`: the simulated cell and every simulator-only tool (DESIGN.md §2 `harness/`).
+//! Production crates never depend on this crate or on `robot-sim` (`scripts/check-deps`).
+//!
+//! * [`eval`] — `tidyarm-sim eval-grasp`: a grasp method against the simulator's renderer, judge
+//!   and oracle;
+//! * [`mod@bench`] — `tidyarm-sim bench-grasp`: single-threaded planning time, the `planner/grasp`
+//!   round trip and the Python peer of the thesis pipeline;
+//! * [`cell`] — the simulated cell: robot-sim and the production processes, each started with
+//!   its systemd unit's arguments; `tidyarm-sim cell` runs one until SIGINT/SIGTERM.
+
+pub mod bench;
+pub mod cell;
+pub mod eval;
