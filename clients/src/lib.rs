@@ -3,8 +3,13 @@
 //!
 //! * [`motion`] — [`motion::MotionClient`]: robot state, motion commands, ids, keep-alives with a
 //!   short lease, the lockstep clock.
+//! * [`stop`] — [`stop::StopClient`]: `Stop`, `Hold`, `AckFaults` on `robot/stop`.
+//! * [`planner`] — [`planner::PlannerClient`]: grasp and place requests with robot-time timeouts
+//!   and a typed `FrameGone`.
 //! * [`procgroup`] — child processes that die with their owner (launchers and tests only; no
 //!   production process starts another).
 
 pub mod motion;
+pub mod planner;
 pub mod procgroup;
+pub mod stop;
