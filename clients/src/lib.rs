@@ -6,9 +6,12 @@
 //! * [`stop`] — [`stop::StopClient`]: `Stop`, `Hold`, `AckFaults` on `robot/stop`.
 //! * [`planner`] — [`planner::PlannerClient`]: grasp and place requests with robot-time timeouts
 //!   and a typed `FrameGone`.
+//! * [`gripper`] — [`gripper::Gripper`]: the PG70 on its serial line (a real port or robot-sim's
+//!   PTY), non-blocking and blocking layers.
 //! * [`procgroup`] — child processes that die with their owner (launchers and tests only; no
 //!   production process starts another).
 
+pub mod gripper;
 pub mod motion;
 pub mod planner;
 pub mod procgroup;

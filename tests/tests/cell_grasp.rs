@@ -20,7 +20,7 @@ use shared_types::motion::{ForceGuard, Knot, MotionCommand, guard_axis, guard_fr
 use shared_types::pg70::{Command, Reply};
 use shared_types::services::{PubSub, open_robot_motion, open_robot_state};
 use shared_types::state::{RobotState, motion_result, servo_mode};
-use supervisor::gripper::{DriverConfig, Pg70Driver};
+use supervisor::gripper::{DriverConfig, Gripper};
 use tidyarm_tests::servo_rig::start_servo;
 use tidyarm_tests::sim_rig::start_sim;
 use tidyarm_tests::{Proc, config_path, temp_path, unique_prefix};
@@ -144,7 +144,7 @@ impl Rig {
     /// Ticks the clock while the driver's messages come in, until `pred` accepts one.
     fn gripper_until(
         &mut self,
-        drv: &mut Pg70Driver,
+        drv: &mut Gripper,
         what: &str,
         mut pred: impl FnMut(&Reply) -> bool,
     ) -> Reply {
@@ -247,7 +247,7 @@ fn pick(tag: &str, mass_kg: f64) -> (f64, f64) {
         .unwrap()
         .to_string();
     let mut drv =
-        Pg70Driver::open(&pty, DriverConfig::from_config(&cfg)).expect("open the PG70 PTY");
+        Gripper::open(&pty, DriverConfig::from_config(&cfg)).expect("open the PG70 PTY");
     let mm = |m: f64| (m * 1e3) as f32;
     drv.send(&Command::Reference).unwrap();
     rig.gripper_until(&mut drv, "reference", |r| {

@@ -29,7 +29,7 @@ use shared_types::state::RobotState;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use crate::gripper::{DriverConfig, Pg70Driver};
+use crate::gripper::{DriverConfig, Gripper};
 use crate::motion::bench::{self, BenchOptions, Executor, Sample};
 use crate::motion::collision::HeldObject;
 use crate::motion::live::{ChildProc, LiveRun, sibling_binary};
@@ -88,7 +88,7 @@ struct Cell<'a> {
     planner: Planner,
     geo: SequenceGeometry,
     live: LiveRun,
-    drv: Pg70Driver,
+    drv: Gripper,
     grasp_client: iceoryx2::port::client::Client<ipc::Service, GraspRequest, (), GraspResponse, ()>,
     frames: FrameSubscriber,
     place_client: iceoryx2::port::client::Client<ipc::Service, PlaceRequest, (), PlaceResponse, ()>,
@@ -633,7 +633,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport> {
         .map_err(|e| anyhow!("unable to create the planner/place client since {e:?}"))?;
     let frames_svc = open_camera_frame(live.node()).map_err(|e| anyhow!("{e}"))?;
     let frames = frame_subscriber(&frames_svc).map_err(|e| anyhow!("{e}"))?;
-    let drv = Pg70Driver::open(&pty, DriverConfig::from_config(&cfg))?;
+    let drv = Gripper::open(&pty, DriverConfig::from_config(&cfg))?;
     let start_psi = planner
         .ik
         .arm_angle(&cfg.cell.start_q_rad)
