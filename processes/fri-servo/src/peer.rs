@@ -1,15 +1,18 @@
-//! `fri-servo peer`: a non-RT motion client for tests and fault injection. It subscribes
-//! `robot/state` and, whenever the servo commands the robot and nothing moves, sends a small
-//! smooth back-and-forth trajectory starting at the current command, kept alive at 20 Hz with a
-//! short `valid_until` (so a SIGKILLed peer makes the servo stop smoothly on expiry).
+//! `fri-servo peer`: a non-RT motion client for tests and fault injection, through
+//! `tidyarm_client::motion::MotionClient`. Whenever the servo commands the robot and nothing
+//! moves, it sends a small smooth back-and-forth trajectory starting at the current command, kept
+//! alive at 20 Hz of robot time with a short lease (so a SIGKILLed peer makes the servo stop
+//! smoothly on expiry).
 
-use anyhow::{Context, Result};
-use shared_types::clock::s_to_ns;
+use anyhow::Result;
 use shared_types::ipc::{IpcSetup, create_node};
 use shared_types::motion::{Knot, MotionCommand};
-use shared_types::services::{open_robot_motion, open_robot_state};
-use shared_types::state::{RobotState, motion_result, servo_mode};
+use shared_types::state::{motion_result, servo_mode};
 use std::time::{Duration, Instant};
+use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionTicket};
+
+/// Keep-alive rate of the peer's motions, Hz of robot time.
+const KEEPALIVE_HZ: f64 = 20.0;
 
 /// Peer options.
 #[derive(Debug, Clone)]
@@ -22,7 +25,7 @@ pub struct PeerOptions {
     pub amplitude_rad: f64,
     /// Duration of one motion, s.
     pub motion_s: f64,
-    /// Lease: valid_until = robot time + this, s (renewed every 50 ms of robot time).
+    /// Lease: valid_until = robot time + this, s (renewed at 20 Hz of robot time).
     pub lease_s: f64,
 }
 
@@ -68,54 +71,38 @@ pub fn rest_to_rest(
 pub fn run_peer(o: &PeerOptions) -> Result<()> {
     let cfg = o.ipc.config()?;
     let node = create_node(&cfg, "motion-peer")?;
-    let st = open_robot_state(&node)?;
-    let mo = open_robot_motion(&node)?;
-    let sub = st
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("unable to subscribe robot/state since {e:?}"))?;
-    let publ = mo
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("unable to publish robot/motion since {e:?}"))?;
+    let mut motion = MotionClient::open(
+        &node,
+        MotionClientOptions {
+            name: "motion-peer".into(),
+            keepalive_hz: KEEPALIVE_HZ,
+            lease_s: o.lease_s,
+            lockstep: false,
+        },
+    )?;
     println!(
         "{}",
         serde_json::json!({"event": "ready", "pid": std::process::id()})
     );
     let start = Instant::now();
-    let mut id = (std::process::id() as u64) << 20;
     let mut sign = 1.0;
-    let mut last: Option<RobotState> = None;
-    let mut active: Option<u64> = None;
-    let mut last_keepalive_ns = 0u64;
+    let mut active: Option<MotionTicket> = None;
     while o.duration.is_none_or(|d| start.elapsed() < d) {
-        while let Some(s) = sub.receive().context("unable to receive robot/state")? {
-            last = Some(*s.payload());
-        }
-        if let Some(s) = last {
-            let lease = s.robot_time_ns + s_to_ns(o.lease_s);
-            let running = active.is_some_and(|a| s.result_id == a && s.is_moving());
-            let pending = active.is_some_and(|a| s.result_id != a && s.rejected_id != a);
-            // keep-alive at 20 Hz of robot time (the lockstep clock may run faster than the wall)
-            if running && s.robot_time_ns >= last_keepalive_ns + 50_000_000 {
-                id += 1;
-                publ.send_copy(MotionCommand::keep_alive(id, active.unwrap_or(0), lease))?;
-                last_keepalive_ns = s.robot_time_ns;
-            } else if !running
-                && !pending
-                && s.servo_mode == servo_mode::COMMAND
-                && s.result != motion_result::STOPPING
-            {
-                id += 1;
-                let c = rest_to_rest(id, s.q_cmd_rad, sign * o.amplitude_rad, o.motion_s, lease);
-                publ.send_copy(c)?;
+        if let Some(s) = motion.poll() {
+            let busy = active
+                .as_ref()
+                .is_some_and(|t| !motion.status(t).is_terminal());
+            if busy {
+                motion.keep_alive()?;
+            } else if s.servo_mode == servo_mode::COMMAND && s.result != motion_result::STOPPING {
+                let c = rest_to_rest(0, s.q_cmd_rad, sign * o.amplitude_rad, o.motion_s, 0);
+                let t = motion.begin(&[c])?;
                 println!(
                     "{}",
-                    serde_json::json!({"event": "trajectory", "id": id, "robot_time_ns": s.robot_time_ns})
+                    serde_json::json!({"event": "trajectory", "id": t.first_id, "robot_time_ns": s.robot_time_ns})
                 );
-                active = Some(id);
+                active = Some(t);
                 sign = -sign;
-                last_keepalive_ns = s.robot_time_ns;
             }
         }
         std::thread::sleep(Duration::from_millis(1));
