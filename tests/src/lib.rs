@@ -1,6 +1,7 @@
 //! Helpers for tidyarm's process-level integration tests (`tests/tests/*.rs`): locating (and
-//! building once) the workspace binaries, running them as child processes that are always reaped,
-//! reading their JSON stdout lines, unique iceoryx2 prefixes and config variants.
+//! building once) the workspace binaries, running them as child processes that are always reaped
+//! (`tidyarm_client::procgroup::ManagedChild`), reading their JSON stdout lines, unique iceoryx2
+//! prefixes and config variants. The rigs drive the servo through `tidyarm_client::motion`.
 //!
 //! ```no_run
 //! use tidyarm_tests::{Proc, bin, repo_root};
@@ -11,14 +12,13 @@
 pub mod servo_rig;
 pub mod sim_rig;
 
-use anyhow::{Context, Result, anyhow};
+use anyhow::Result;
 use std::collections::HashMap;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
+use std::process::Command;
 use std::sync::{Mutex, OnceLock};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+use tidyarm_client::procgroup::{ManagedChild, ProcSpec};
 
 /// The repository root (parent of this crate).
 pub fn repo_root() -> PathBuf {
@@ -93,56 +93,45 @@ pub fn unique_prefix(test: &str) -> String {
     shared_types::ipc::IpcSetup::unique_for_test(test).prefix
 }
 
-/// A child process that is SIGKILLed and reaped when dropped (reaping matters: an un-reaped
-/// zombie keeps its iceoryx2 node looking alive). Its stdout lines are collected.
+/// A child process of a test: a [`ManagedChild`] (PDEATHSIG, stdout JSON lines collected) started
+/// in the repository root with stderr inherited, SIGKILLed and reaped when dropped (reaping
+/// matters: an un-reaped zombie keeps its iceoryx2 node looking alive).
 pub struct Proc {
-    child: Option<Child>,
-    lines: Receiver<String>,
-    /// Every stdout line read so far.
-    pub seen: Vec<String>,
-    /// Name for messages.
-    pub name: String,
+    child: ManagedChild,
 }
 
 impl Proc {
     /// Spawns `exe args…` with stdout piped (stderr inherited), working directory = repo root.
     pub fn spawn(exe: impl AsRef<Path>, args: &[&str]) -> Result<Self> {
         let exe = exe.as_ref();
-        let mut child = Command::new(exe)
-            .args(args)
-            .current_dir(repo_root())
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .with_context(|| format!("unable to spawn {}", exe.display()))?;
-        let out = child.stdout.take().ok_or_else(|| anyhow!("no stdout"))?;
-        let (tx, rx) = channel();
-        std::thread::spawn(move || {
-            for l in BufReader::new(out).lines().map_while(Result::ok) {
-                if tx.send(l).is_err() {
-                    break;
-                }
-            }
-        });
         let name = exe
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
+        let spec = ProcSpec::new(name, exe).args(args).cwd(repo_root());
         Ok(Self {
-            child: Some(child),
-            lines: rx,
-            seen: Vec::new(),
-            name,
+            child: ManagedChild::spawn(spec)?,
         })
+    }
+
+    /// Name for messages (the executable's file name).
+    pub fn name(&self) -> &str {
+        self.child.name()
+    }
+
+    /// The managed child.
+    pub fn child(&mut self) -> &mut ManagedChild {
+        &mut self.child
+    }
+
+    /// Every stdout line read so far.
+    pub fn seen(&mut self) -> &[String] {
+        self.child.drain_stdout()
     }
 
     /// Waits for a stdout JSON line holding `key` and returns its value as u64.
     pub fn wait_json_key(&mut self, key: &str, timeout: Duration) -> Result<u64> {
-        let v = self.wait_json(|v| v.get(key).is_some(), timeout)?;
-        v[key]
-            .as_u64()
-            .ok_or_else(|| anyhow!("{}: {key} is not an integer in {v}", self.name))
+        Ok(self.child.wait_json_u64(key, timeout)?)
     }
 
     /// Waits for a stdout JSON line satisfying `pred`.
@@ -151,86 +140,29 @@ impl Proc {
         pred: impl Fn(&serde_json::Value) -> bool,
         timeout: Duration,
     ) -> Result<serde_json::Value> {
-        for l in &self.seen {
-            if let Ok(v) = serde_json::from_str::<serde_json::Value>(l)
-                && pred(&v)
-            {
-                return Ok(v);
-            }
-        }
-        let end = Instant::now() + timeout;
-        loop {
-            let left = end.saturating_duration_since(Instant::now());
-            match self.lines.recv_timeout(left) {
-                Ok(l) => {
-                    self.seen.push(l.clone());
-                    if let Ok(v) = serde_json::from_str::<serde_json::Value>(&l)
-                        && pred(&v)
-                    {
-                        return Ok(v);
-                    }
-                }
-                Err(RecvTimeoutError::Timeout) => {
-                    return Err(anyhow!(
-                        "{}: no matching JSON line within {timeout:?}",
-                        self.name
-                    ));
-                }
-                Err(RecvTimeoutError::Disconnected) => {
-                    return Err(anyhow!(
-                        "{}: exited before printing the expected JSON line",
-                        self.name
-                    ));
-                }
-            }
-        }
+        Ok(self
+            .child
+            .wait_json("a matching JSON line", timeout, pred)?)
     }
 
-    /// Process id.
+    /// Process id (0 once reaped).
     pub fn pid(&self) -> u32 {
-        self.child.as_ref().map_or(0, |c| c.id())
+        self.child.pid()
     }
 
     /// SIGKILL and reap.
     pub fn kill(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
+        self.child.kill();
     }
 
     /// SIGTERM, then wait up to `timeout` (SIGKILL after). Returns the exit success.
     pub fn terminate(&mut self, timeout: Duration) -> bool {
-        let Some(mut c) = self.child.take() else {
-            return false;
-        };
-        // SAFETY: plain kill(2) on our own child.
-        unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGTERM) };
-        let end = Instant::now() + timeout;
-        loop {
-            match c.try_wait() {
-                Ok(Some(s)) => {
-                    // collect what it printed
-                    while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(200)) {
-                        self.seen.push(l);
-                    }
-                    return s.success();
-                }
-                Ok(None) if Instant::now() < end => std::thread::sleep(Duration::from_millis(10)),
-                _ => {
-                    let _ = c.kill();
-                    let _ = c.wait();
-                    return false;
-                }
-            }
-        }
+        self.child.terminate(timeout).is_some_and(|s| s.success())
     }
 
     /// True while running.
     pub fn running(&mut self) -> bool {
-        self.child
-            .as_mut()
-            .is_some_and(|c| matches!(c.try_wait(), Ok(None)))
+        self.child.running()
     }
 }
 

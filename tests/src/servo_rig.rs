@@ -1,21 +1,21 @@
 //! A real `fri-servo` process driven by an in-test lockstep KRC (`fri_servo::testkit::FakeKrc`)
-//! plus an iceoryx2 motion client, for `tests/tests/servo_*.rs`.
+//! plus a [`MotionClient`] (no `sim/clock`: the test steps the KRC itself), for
+//! `tests/tests/servo_*.rs`. Commands go out raw ([`MotionClient::send_raw`]): these tests give
+//! the servo exactly what they mean to, ids and leases included.
 
 use crate::{Proc, bin, config_path, temp_path, unique_prefix};
 use anyhow::{Result, anyhow};
 use fri_servo::testkit::FakeKrc;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rt_config::KrlConvention;
 use shared_types::fri::Cmd;
 use shared_types::ipc::{IpcSetup, create_node};
 use shared_types::kinematics::JointVector;
 use shared_types::motion::MotionCommand;
-use shared_types::services::{PubSub, open_robot_motion, open_robot_state};
 use shared_types::state::RobotState;
 use std::path::PathBuf;
 use std::time::Duration;
+use tidyarm_client::motion::{MotionClient, MotionClientOptions};
 
 /// Servo process + fake KRC + motion client on a unique prefix.
 pub struct ServoRig {
@@ -35,12 +35,9 @@ pub struct ServoRig {
     pub commanded: Vec<JointVector>,
     /// The last state read.
     pub last_state: Option<RobotState>,
+    /// The motion client.
+    pub motion: MotionClient,
     _node: Node<ipc::Service>,
-    _motion: PubSub<MotionCommand>,
-    _state: PubSub<RobotState>,
-    publ: Publisher<ipc::Service, MotionCommand, ()>,
-    sub: Subscriber<ipc::Service, RobotState, ()>,
-    next_id: u64,
 }
 
 /// Starts `fri-servo` on port 0 with `config` (default config/tidyarm.toml) and prefix; returns
@@ -81,16 +78,10 @@ impl ServoRig {
         let krc = FakeKrc::new("127.0.0.1".parse().unwrap(), port, cfg.fri.period_s, conv)?;
         let ipc = IpcSetup::new(&prefix).config()?;
         let node = create_node(&ipc, "servo-test")?;
-        let motion = open_robot_motion(&node)?;
-        let state = open_robot_state(&node)?;
-        let publ = motion
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow!("publisher: {e:?}"))?;
-        let sub = state
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow!("subscriber: {e:?}"))?;
+        let motion = MotionClient::open(
+            &node,
+            MotionClientOptions::from_config(&cfg, "servo-test").lockstep(false),
+        )?;
         let mut rig = Self {
             servo,
             krc,
@@ -100,12 +91,8 @@ impl ServoRig {
             stats,
             commanded: Vec::new(),
             last_state: None,
+            motion,
             _node: node,
-            _motion: motion,
-            _state: state,
-            publ,
-            sub,
-            next_id: 1,
         };
         if !rig.krc.step_until(500, |k| k.in_command_mode()) {
             return Err(anyhow!("servo never requested command mode"));
@@ -120,8 +107,7 @@ impl ServoRig {
 
     /// A fresh command id.
     pub fn id(&mut self) -> u64 {
-        self.next_id += 1;
-        self.next_id
+        self.motion.next_id()
     }
 
     /// One lockstep cycle; records the commanded joints.
@@ -135,9 +121,7 @@ impl ServoRig {
 
     /// Newest published state (drains the subscriber).
     pub fn state(&mut self) -> Option<RobotState> {
-        while let Ok(Some(s)) = self.sub.receive() {
-            self.last_state = Some(*s.payload());
-        }
+        self.last_state = self.motion.poll();
         self.last_state
     }
 
@@ -163,7 +147,7 @@ impl ServoRig {
 
     /// Sends a command.
     pub fn send(&mut self, c: MotionCommand) {
-        self.publ.send_copy(c).expect("send motion command");
+        self.motion.send_raw(&c).expect("send motion command");
     }
 
     /// Sends a command and steps until the servo has consumed it (accepted or rejected).

@@ -1,19 +1,20 @@
-//! A real `fri-servo` and a real `robot-sim run --clock lockstep` on a unique prefix, with an
-//! iceoryx2 motion client that is a lockstep-clock participant (robot time advances only while it
-//! lets it, in short idle windows).
+//! A real `fri-servo` and a real `robot-sim run --clock lockstep` on a unique prefix, with a
+//! [`MotionClient`] that is a lockstep-clock participant: robot time advances one cycle per
+//! [`SimRig::tick`] and holds in between.
 
 use crate::servo_rig::start_servo;
 use crate::{Proc, bin, config_path, temp_path, unique_prefix};
 use anyhow::{Result, anyhow};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use shared_types::ipc::{ClockParticipant, IpcSetup, create_node};
+use shared_types::ipc::{IpcSetup, create_node};
 use shared_types::motion::MotionCommand;
-use shared_types::services::{PubSub, open_robot_motion, open_robot_state};
 use shared_types::state::{RobotState, servo_mode};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionError};
+
+/// Wall time one tick waits for the cycle it let go.
+const TICK_WAIT: Duration = Duration::from_millis(200);
 
 /// Servo + simulator + motion client.
 pub struct SimRig {
@@ -33,13 +34,9 @@ pub struct SimRig {
     pub sim_stats: PathBuf,
     /// Every state seen, in order (deduplicated by cycle).
     pub states: Vec<RobotState>,
-    clock: ClockParticipant,
+    /// The motion client (lockstep participant).
+    pub motion: MotionClient,
     _node: Node<ipc::Service>,
-    _motion: PubSub<MotionCommand>,
-    _state: PubSub<RobotState>,
-    publ: Publisher<ipc::Service, MotionCommand, ()>,
-    sub: Subscriber<ipc::Service, RobotState, ()>,
-    next_id: u64,
 }
 
 /// Starts `robot-sim run --clock lockstep` against the servo on `port`.
@@ -77,21 +74,14 @@ impl SimRig {
         let config = config.unwrap_or_else(config_path);
         let servo_stats = temp_path(&format!("{prefix}servo.json"));
         let sim_stats = temp_path(&format!("{prefix}sim.json"));
-        // the client registers first so robot time does not run away before it watches
+        // the client registers (busy) first so robot time does not run away before it watches
         let ipc = IpcSetup::new(&prefix).config()?;
         let node = create_node(&ipc, "servo-sim-test")?;
-        let mut clock = ClockParticipant::new(&node, "servo-sim-test", 0)?;
-        clock.set_busy(0)?;
-        let motion = open_robot_motion(&node)?;
-        let state = open_robot_state(&node)?;
-        let publ = motion
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow!("publisher: {e:?}"))?;
-        let sub = state
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow!("subscriber: {e:?}"))?;
+        let cfg = rt_config::Config::load(&config)?;
+        let motion = MotionClient::open(
+            &node,
+            MotionClientOptions::from_config(&cfg, "servo-sim-test"),
+        )?;
         let (servo, port) = start_servo(&prefix, &config, &servo_stats, 0)?;
         let sim = start_sim(&prefix, &config, port, &sim_stats, &[])?;
         let mut rig = Self {
@@ -103,13 +93,8 @@ impl SimRig {
             servo_stats,
             sim_stats,
             states: Vec::new(),
-            clock,
+            motion,
             _node: node,
-            _motion: motion,
-            _state: state,
-            publ,
-            sub,
-            next_id: 1,
         };
         rig.wait(Duration::from_secs(60), |s| {
             s.servo_mode == servo_mode::COMMAND
@@ -120,28 +105,25 @@ impl SimRig {
 
     /// A fresh id.
     pub fn id(&mut self) -> u64 {
-        self.next_id += 1;
-        self.next_id
+        self.motion.next_id()
     }
 
-    fn poll(&mut self) -> Option<RobotState> {
-        while let Ok(Some(s)) = self.sub.receive() {
-            let s = *s.payload();
+    fn record(&mut self) {
+        for s in self.motion.received() {
             if self.states.last().is_none_or(|l| l.cycle != s.cycle) {
-                self.states.push(s);
+                self.states.push(*s);
             }
         }
-        self.states.last().copied()
     }
 
-    /// Lets robot time run for a short wall-time window, then holds it and reads the state.
+    /// Lets robot time advance by one cycle and returns the newest state (None before the first).
     pub fn tick(&mut self) -> Option<RobotState> {
-        let now = self.states.last().map_or(0, |s| s.robot_time_ns);
-        let _ = self.clock.set_idle(now);
-        std::thread::sleep(Duration::from_micros(300));
-        let _ = self.clock.set_busy(now);
-        std::thread::sleep(Duration::from_micros(100));
-        self.poll()
+        match self.motion.tick(TICK_WAIT) {
+            Ok(_) | Err(MotionError::NoState) => {}
+            Err(e) => panic!("{e}"),
+        }
+        self.record();
+        self.motion.latest().copied()
     }
 
     /// Ticks until `pred` holds (or the wall-time timeout).
@@ -165,7 +147,7 @@ impl SimRig {
     /// wall time) and waits until the servo consumed it.
     pub fn send_and_wait(&mut self, c: MotionCommand) -> RobotState {
         let id = c.id;
-        self.publ.send_copy(c).expect("send");
+        self.motion.send_raw(&c).expect("send");
         std::thread::sleep(Duration::from_millis(2));
         self.wait(Duration::from_secs(20), |s| {
             s.active_id == id || s.result_id == id || s.rejected_id == id
@@ -175,12 +157,12 @@ impl SimRig {
 
     /// Sends without waiting.
     pub fn send(&mut self, c: MotionCommand) {
-        self.publ.send_copy(c).expect("send");
+        self.motion.send_raw(&c).expect("send");
     }
 
     /// Releases the clock for good (e.g. before killing a process the test waits on).
     pub fn release_clock(&mut self) {
-        let _ = self.clock.set_idle(0);
+        self.motion.release_clock();
     }
 
     /// Stops both processes (servo first by SIGTERM, while the simulator keeps answering).

@@ -1,6 +1,7 @@
 //! The simulated cell end to end (issue 3 "Done when"): a real `fri-servo` and a real
-//! `robot-sim run --clock lockstep --scenario S`, a motion client that is a lockstep participant,
-//! and the supervisor's PG70 driver on the simulator's PTY. The arm descends (force guard 15 N)
+//! `robot-sim run --clock lockstep --scenario S`, a `tidyarm_client` motion client that is a
+//! lockstep participant (motions sent with its ids, short lease and keep-alives), and the PG70
+//! `Gripper` client on the simulator's PTY. The arm descends (force guard 15 N)
 //! onto an object's top and stops there; lifted, jaws opened, it descends around the object onto
 //! the table; the jaws close on the object's true outline (CMD_MOVE_BLOCKED at its width) and the
 //! judge's outcome follows: a light block stays between the jaws when lifted (SUCCESS), a heavy
@@ -9,34 +10,29 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use anyhow::{Result, anyhow};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
+use anyhow::Result;
 use iceoryx2::prelude::*;
 use nalgebra::{DMatrix, DVector, Isometry3, Vector3};
-use shared_types::ipc::{ClockParticipant, IpcSetup, create_node};
+use shared_types::ipc::{IpcSetup, create_node};
 use shared_types::kinematics::{JOINTS, Lbr4};
 use shared_types::motion::{ForceGuard, Knot, MotionCommand, guard_axis, guard_frame};
 use shared_types::pg70::{Command, Reply};
-use shared_types::services::{PubSub, open_robot_motion, open_robot_state};
 use shared_types::state::{RobotState, motion_result, servo_mode};
-use supervisor::gripper::{DriverConfig, Gripper};
+use tidyarm_client::gripper::{DriverConfig, Gripper};
+use tidyarm_client::motion::{MotionClient, MotionClientOptions};
 use tidyarm_tests::servo_rig::start_servo;
 use tidyarm_tests::sim_rig::start_sim;
 use tidyarm_tests::{Proc, config_path, temp_path, unique_prefix};
+
+/// Wall time one tick waits for the cycle it let go.
+const TICK_WAIT: Duration = Duration::from_millis(200);
 
 /// Servo + simulator with a scenario + a lockstep motion client.
 struct Rig {
     _servo: Proc,
     sim: Proc,
-    clock: ClockParticipant,
+    motion: MotionClient,
     _node: Node<ipc::Service>,
-    _motion: PubSub<MotionCommand>,
-    _state: PubSub<RobotState>,
-    publ: Publisher<ipc::Service, MotionCommand, ()>,
-    sub: Subscriber<ipc::Service, RobotState, ()>,
-    last: Option<RobotState>,
-    next_id: u64,
 }
 
 impl Rig {
@@ -45,18 +41,11 @@ impl Rig {
         let config = config_path();
         let ipc = IpcSetup::new(&prefix).config()?;
         let node = create_node(&ipc, "cell-grasp-test")?;
-        let mut clock = ClockParticipant::new(&node, "cell-grasp-test", 0)?;
-        clock.set_busy(0)?;
-        let motion = open_robot_motion(&node)?;
-        let state = open_robot_state(&node)?;
-        let publ = motion
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow!("publisher: {e:?}"))?;
-        let sub = state
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow!("subscriber: {e:?}"))?;
+        let cfg = rt_config::Config::load(&config)?;
+        let motion = MotionClient::open(
+            &node,
+            MotionClientOptions::from_config(&cfg, "cell-grasp-test"),
+        )?;
         let servo_stats = temp_path(&format!("{prefix}servo.json"));
         let sim_stats = temp_path(&format!("{prefix}sim.json"));
         let (servo, port) = start_servo(&prefix, &config, &servo_stats, 0)?;
@@ -70,75 +59,33 @@ impl Rig {
         let mut rig = Rig {
             _servo: servo,
             sim,
-            clock,
+            motion,
             _node: node,
-            _motion: motion,
-            _state: state,
-            publ,
-            sub,
-            last: None,
-            next_id: 100,
         };
-        rig.wait(Duration::from_secs(60), |s| {
+        rig.motion.wait_until(Duration::from_secs(60), |s| {
             s.servo_mode == servo_mode::COMMAND
-        })
-        .ok_or_else(|| anyhow!("the servo never commanded the simulated KRC"))?;
+        })?;
         Ok(rig)
     }
 
-    fn tick(&mut self) -> Option<RobotState> {
-        let now = self.last.map_or(0, |s| s.robot_time_ns);
-        let _ = self.clock.set_idle(now);
-        std::thread::sleep(Duration::from_micros(1000));
-        let _ = self.clock.set_busy(now);
-        std::thread::sleep(Duration::from_micros(100));
-        while let Ok(Some(s)) = self.sub.receive() {
-            self.last = Some(*s.payload());
-        }
-        self.last
+    fn last(&self) -> RobotState {
+        *self.motion.latest().expect("a robot state")
     }
 
-    fn wait(
-        &mut self,
-        timeout: Duration,
-        mut pred: impl FnMut(&RobotState) -> bool,
-    ) -> Option<RobotState> {
-        let end = Instant::now() + timeout;
-        while Instant::now() < end {
-            if let Some(s) = self.tick()
-                && pred(&s)
-            {
-                return Some(s);
-            }
-        }
-        None
+    /// One cycle of robot time.
+    fn tick(&mut self) {
+        self.motion.tick(TICK_WAIT).expect("tick");
     }
 
-    /// Runs a trajectory to its end (finished or guard) and returns the final state.
-    fn run(&mut self, mut c: MotionCommand) -> RobotState {
-        self.next_id += 1;
-        let id = self.next_id;
-        c.id = id;
-        self.publ.send_copy(c).expect("send");
-        std::thread::sleep(Duration::from_millis(2));
-        self.wait(Duration::from_secs(60), |s| {
-            s.result_id == id
-                && matches!(
-                    s.result,
-                    motion_result::FINISHED
-                        | motion_result::GUARD_TRIGGERED
-                        | motion_result::REJECTED
-                        | motion_result::STOPPED
-                        | motion_result::ABORTED
-                )
-                && !s.is_moving()
-        })
-        .unwrap_or_else(|| {
-            panic!(
-                "motion {id} did not end; last {:?}",
-                self.last.map(|s| (s.result_id, s.result))
-            )
-        })
+    /// Runs a trajectory to its end (finished, guard, stopped, rejected) and returns the state
+    /// that ended it.
+    fn run(&mut self, c: MotionCommand) -> RobotState {
+        let end = self
+            .motion
+            .execute_blocking(&[c], Duration::from_secs(60), |_| {})
+            .unwrap_or_else(|e| panic!("motion did not end: {e}"));
+        assert!(!end.end_state.is_moving(), "{:?}", end.status);
+        end.end_state
     }
 
     /// Ticks the clock while the driver's messages come in, until `pred` accepts one.
@@ -246,8 +193,7 @@ fn pick(tag: &str, mass_kg: f64) -> (f64, f64) {
         .as_str()
         .unwrap()
         .to_string();
-    let mut drv =
-        Gripper::open(&pty, DriverConfig::from_config(&cfg)).expect("open the PG70 PTY");
+    let mut drv = Gripper::open(&pty, DriverConfig::from_config(&cfg)).expect("open the PG70 PTY");
     let mm = |m: f64| (m * 1e3) as f32;
     drv.send(&Command::Reference).unwrap();
     rig.gripper_until(&mut drv, "reference", |r| {
@@ -266,7 +212,7 @@ fn pick(tag: &str, mass_kg: f64) -> (f64, f64) {
 
     // 1. Jaws nearly closed: fast down to 1.5 cm above the block's top, then guarded: the fingers
     //    land on the top and the guard stops at 15 N.
-    let s = rig.last.unwrap();
+    let s = rig.last();
     let z0 = kin.fk_tool(&s.q_cmd_rad).translation.z;
     let top = table_z + h;
     let (c, q) = vertical_line(&kin, s.q_cmd_rad, top + 0.015 - z0, 0.15);
@@ -322,7 +268,9 @@ fn pick(tag: &str, mass_kg: f64) -> (f64, f64) {
     // 4. Lift 5 cm and read the opening: held (judge SUCCESS) or slid out (SLIP_LIFT).
     let (c, _) = vertical_line(&kin, s.q_cmd_rad, 0.05, 0.1);
     rig.run(c);
-    for _ in 0..50 {
+    // A second of robot time for a block that slides out to leave the jaws (they close on it).
+    let lifted = rig.last().robot_time_ns;
+    while rig.last().robot_time_ns < lifted + 1_000_000_000 {
         rig.tick();
     }
     drv.send(&Command::GetState {

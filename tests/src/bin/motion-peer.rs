@@ -1,8 +1,9 @@
-//! `motion-peer`: a non-RT iceoryx2 client of the servo, as the supervisor will be. It subscribes
-//! `robot/state` and, whenever the arm is in command mode and at rest, sends a small out-and-back
-//! trajectory (A6 ± `--amplitude-rad`) starting at the current command, keeping it alive at
-//! 20 Hz. `scripts/latency-test --kill-peer N` SIGKILLs and restarts it; the servo must not notice
-//! in its cycle, and a motion cut off mid-way must end in a smooth stop (expiry).
+//! `motion-peer`: a non-RT client of the servo through `tidyarm_client::motion::MotionClient`, as
+//! the supervisor is. Whenever the arm is in command mode and at rest, it sends a small
+//! out-and-back trajectory (A6 ± `--amplitude-rad`) starting at the current command, kept alive at
+//! 20 Hz of robot time with a 0.5 s lease. `scripts/latency-test --kill-peer N` SIGKILLs and
+//! restarts it; the servo must not notice in its cycle, and a motion cut off mid-way must end in a
+//! smooth stop (expiry).
 //!
 //! Stdout: one JSON line `{"motion_peer": "ready", "pid": ..}` once subscribed, then one line per
 //! trajectory sent or rejected. Stops after `--duration-s` (0 = until killed) or on SIGTERM.
@@ -14,9 +15,13 @@ use anyhow::{Context, Result};
 use serde_json::json;
 use shared_types::ipc::{IpcSetup, cleanup_stale_nodes, create_node};
 use shared_types::motion::{Knot, MotionCommand};
-use shared_types::services::{open_robot_motion, open_robot_state};
-use shared_types::state::RobotState;
 use shared_types::trajectory::{StartState, TrajectoryLimits, validate_trajectory};
+use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionTicket};
+
+/// Keep-alive rate, Hz of robot time.
+const KEEPALIVE_HZ: f64 = 20.0;
+/// Lease of every command and keep-alive, s of robot time.
+const LEASE_S: f64 = 0.5;
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -94,64 +99,47 @@ fn main() -> Result<()> {
     let ipc = IpcSetup::from_cli(args.prefix.as_deref(), None).config()?;
     let _ = cleanup_stale_nodes(&ipc);
     let node = create_node(&ipc, "motion-peer")?;
-    let state_svc = open_robot_state(&node)?;
-    let motion_svc = open_robot_motion(&node)?;
-    let sub = state_svc
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("unable to subscribe robot/state since {e:?}"))?;
-    let publisher = motion_svc
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("unable to publish robot/motion since {e:?}"))?;
+    let mut motion = MotionClient::open(
+        &node,
+        MotionClientOptions {
+            name: "motion-peer".into(),
+            keepalive_hz: KEEPALIVE_HZ,
+            lease_s: LEASE_S,
+            lockstep: false,
+        },
+    )?;
     out(json!({"motion_peer": "ready", "pid": std::process::id()}));
 
     let limits = TrajectoryLimits::lbr4_default();
     let kin = shared_types::kinematics::Lbr4::default();
-    let base_id = (std::process::id() as u64) << 32;
-    let mut next_id = 1u64;
-    let mut active: Option<(u64, u64)> = None; // (id, robot time it ends, ns)
-    let mut last_keepalive = Instant::now();
+    let mut active: Option<MotionTicket> = None;
     let t0 = Instant::now();
-    let mut latest: Option<RobotState> = None;
     let mut sent = 0u64;
+    let mut invalid = 0u64;
     while !STOP.load(Ordering::Relaxed) {
         if args.duration_s > 0.0 && t0.elapsed().as_secs_f64() > args.duration_s {
             break;
         }
-        while let Ok(Some(s)) = sub.receive() {
-            latest = Some(*s);
-        }
-        let Some(st) = latest else {
+        let Some(st) = motion.poll() else {
             std::thread::sleep(Duration::from_millis(2));
             continue;
         };
         let in_cmd = st.fri_state == 2;
-        if let Some((id, end_ns)) = active {
-            if st.robot_time_ns > end_ns + 200_000_000 || !in_cmd {
-                active = None;
-            } else if last_keepalive.elapsed() >= Duration::from_millis(50) {
-                let mut k = MotionCommand::keep_alive(
-                    base_id | next_id,
-                    id,
-                    st.robot_time_ns + 500_000_000,
-                );
-                next_id += 1;
-                k.stamp_robot_time_ns = st.robot_time_ns;
-                let _ = publisher.send_copy(k);
-                last_keepalive = Instant::now();
-            }
+        if let Some(t) = &active
+            && (motion.status(t).is_terminal() || !in_cmd)
+        {
+            active = None;
         }
+        // A keep-alive that reaches no servo needs no retry: the servo (or its absence) holds
+        // the arm either way.
+        let _ = motion.keep_alive();
         if active.is_none() && in_cmd && !st.is_moving() {
             let q0 = st.q_cmd_rad;
             let mut q1 = q0;
             let half = args.move_s / 2.0;
             let sign = if q0[args.joint] > 0.0 { -1.0 } else { 1.0 };
             q1[args.joint] += sign * args.amplitude_rad;
-            let id = base_id | next_id;
-            next_id += 1;
-            let mut c = MotionCommand::trajectory(id, st.robot_time_ns + 500_000_000);
-            c.stamp_robot_time_ns = st.robot_time_ns;
+            let mut c = MotionCommand::trajectory(0, 0);
             c.push_knot(Knot::new(0.0, q0, [0.0; 7]))?;
             c.push_knot(Knot::new(half, q1, [0.0; 7]))?;
             c.push_knot(Knot::new(args.move_s, q0, [0.0; 7]))?;
@@ -162,16 +150,22 @@ fn main() -> Result<()> {
                 st.period_s.max(0.001),
                 &StartState::at_rest(q0),
             ) {
-                Ok(_) => {
-                    if publisher.send_copy(c).is_ok() {
+                Ok(_) => match motion.begin(&[c]) {
+                    Ok(t) => {
                         sent += 1;
-                        active = Some((id, st.robot_time_ns + (args.move_s * 1e9) as u64));
-                        last_keepalive = Instant::now();
-                        out(json!({"sent": id, "robot_time_ns": st.robot_time_ns, "count": sent}));
+                        out(
+                            json!({"sent": t.first_id, "robot_time_ns": st.robot_time_ns, "count": sent}),
+                        );
+                        active = Some(t);
                     }
-                }
+                    Err(e) => {
+                        out(json!({"unsent": e.to_string()}));
+                        std::thread::sleep(Duration::from_millis(100));
+                    }
+                },
                 Err(r) => {
-                    out(json!({"invalid": id, "reason": format!("{r:?}")}));
+                    invalid += 1;
+                    out(json!({"invalid": invalid, "reason": format!("{r:?}")}));
                     std::thread::sleep(Duration::from_millis(100));
                 }
             }
