@@ -15,7 +15,7 @@ use shared_types::motion::MotionCommand;
 use shared_types::state::RobotState;
 use std::path::PathBuf;
 use std::time::Duration;
-use tidyarm_client::motion::{MotionClient, MotionClientOptions};
+use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus, MotionTicket};
 
 /// Servo process + fake KRC + motion client on a unique prefix.
 pub struct ServoRig {
@@ -160,6 +160,24 @@ impl ServoRig {
         .unwrap_or_else(|| panic!("command {id} never consumed"))
     }
 
+    /// Steps (keeping the client's active motion alive) until motion `t` is over; its terminal
+    /// status, or None after `max_cycles`.
+    pub fn run_until_over(&mut self, t: &MotionTicket, max_cycles: usize) -> Option<MotionStatus> {
+        for i in 0..max_cycles {
+            self.step();
+            if i % 2 == 0 {
+                std::thread::sleep(Duration::from_micros(400));
+            }
+            self.state();
+            self.motion.keep_alive().expect("keep-alive");
+            let st = self.motion.status(t);
+            if st.is_terminal() {
+                return Some(st);
+            }
+        }
+        None
+    }
+
     /// Robot time of the servo's last state, ns.
     pub fn now_ns(&mut self) -> u64 {
         self.state().map_or(0, |s| s.robot_time_ns)
@@ -195,4 +213,107 @@ pub fn max_velocity(cmds: &[JointVector], period_s: f64) -> f64 {
     cmds.windows(2)
         .flat_map(|w| (0..7).map(move |j| ((w[1][j] - w[0][j]) / period_s).abs()))
         .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    //! The motion client's status table against the real servo (the unit tests in
+    //! `tidyarm-client` check it against synthetic states).
+    use super::*;
+    use fri_servo::peer::rest_to_rest;
+    use shared_types::state::stop_cause;
+    use shared_types::trajectory::RejectReason;
+
+    fn rig(tag: &str) -> ServoRig {
+        ServoRig::start(tag, None, KrlConvention::Stanford).expect("servo rig")
+    }
+
+    #[test]
+    fn client_motion_finishes_kept_alive_with_the_short_lease() {
+        let mut r = rig("client_finish");
+        let q0 = r.state().unwrap().q_cmd_rad;
+        // 2 s of motion on a 0.3 s lease: only the keep-alives carry it to the end.
+        let c = rest_to_rest(0, q0, 0.2, 2.0, 0);
+        let t = r.motion.begin(&[c]).unwrap();
+        let st = r.run_until_over(&t, 3000).expect("over");
+        let MotionStatus::Finished {
+            started_robot_ns,
+            ended_robot_ns,
+        } = st
+        else {
+            panic!("{st:?}");
+        };
+        assert!(started_robot_ns >= t.sent_robot_time_ns);
+        let dur = (ended_robot_ns - started_robot_ns) as f64 * 1e-9;
+        assert!((dur - 2.0).abs() < 0.01, "{dur} s by the servo's clock");
+        assert!(
+            r.motion.keepalives_sent() >= 90,
+            "{}",
+            r.motion.keepalives_sent()
+        );
+        assert!(
+            (r.krc.q[0] - c.knots[2].q_rad[0]).abs() < 1e-5,
+            "at the goal"
+        );
+    }
+
+    #[test]
+    fn a_forgotten_motion_stops_within_the_lease() {
+        let mut r = rig("client_expiry");
+        let q0 = r.state().unwrap().q_cmd_rad;
+        let t = r.motion.begin(&[rest_to_rest(0, q0, 0.6, 3.0, 0)]).unwrap();
+        assert!(r.run_until_over(&t, 500).is_none(), "runs a second");
+        r.motion.forget();
+        let forgot = r.now_ns();
+        let mut stopping_at = None;
+        for _ in 0..1000 {
+            r.step();
+            std::thread::sleep(Duration::from_micros(200));
+            if let Some(s) = r.state()
+                && stopping_at.is_none()
+                && matches!(r.motion.status(&t), MotionStatus::Stopping { .. })
+            {
+                stopping_at = Some(s.robot_time_ns);
+            }
+            if r.motion.status(&t).is_terminal() {
+                break;
+            }
+        }
+        assert_eq!(
+            r.motion.status(&t),
+            MotionStatus::Stopped {
+                cause: stop_cause::EXPIRED
+            }
+        );
+        let after = stopping_at.expect("decelerated first") - forgot;
+        assert!(
+            after <= 300_000_000 + 10_000_000,
+            "{after} ns after the last keep-alive"
+        );
+    }
+
+    #[test]
+    fn a_discontinuous_trajectory_is_rejected_and_a_hold_stops() {
+        let mut r = rig("client_reject_hold");
+        let q0 = r.state().unwrap().q_cmd_rad;
+        let mut bad = rest_to_rest(0, q0, 0.3, 2.0, 0);
+        bad.knots[0].q_rad[0] += 0.05;
+        let t = r.motion.begin(&[bad]).unwrap();
+        assert_eq!(
+            r.run_until_over(&t, 1000),
+            Some(MotionStatus::Rejected {
+                id: t.first_id,
+                reason: Some(RejectReason::DiscontinuousStart)
+            })
+        );
+        let t = r.motion.begin(&[rest_to_rest(0, q0, 0.6, 3.0, 0)]).unwrap();
+        assert!(r.run_until_over(&t, 400).is_none());
+        r.motion.hold().unwrap();
+        assert_eq!(
+            r.run_until_over(&t, 3000),
+            Some(MotionStatus::Stopped {
+                cause: stop_cause::HOLD_COMMAND
+            })
+        );
+    }
 }
