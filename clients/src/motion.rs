@@ -564,7 +564,7 @@ pub struct MotionClient {
     subscriber: Subscriber<ipc::Service, RobotState, ()>,
     clock: Option<ClockParticipant>,
     latest: Option<RobotState>,
-    /// States received by the last `poll`/`tick`/`wait_until`, in order.
+    /// States received by the last `poll`/`tick`, in order.
     received: Vec<RobotState>,
     next_id: u64,
     motions: VecDeque<Tracker>,
@@ -678,9 +678,9 @@ impl MotionClient {
         self.latest.map_or(0, |s| s.robot_time_ns)
     }
 
-    /// Every state the last [`poll`](Self::poll), [`tick`](Self::tick) or
-    /// [`wait_until`](Self::wait_until) received, oldest first (`robot/state` is a latest-value
-    /// service: a reader that falls behind sees only the newest).
+    /// Every state the last [`poll`](Self::poll) or [`tick`](Self::tick) received, oldest first
+    /// (`robot/state` is a latest-value service: a reader that falls behind sees only the
+    /// newest).
     pub fn received(&self) -> &[RobotState] {
         &self.received
     }
@@ -757,18 +757,17 @@ impl MotionClient {
     }
 
     /// Ticks until `pred` accepts a received state (checked for every state, oldest first) and
-    /// returns that state; [`MotionError::Timeout`] after `wall_timeout`.
+    /// returns that state; [`MotionError::Timeout`] after `wall_timeout`. Afterwards
+    /// [`received`](Self::received) holds the states of its last tick.
     pub fn wait_until(
         &mut self,
         wall_timeout: Duration,
         mut pred: impl FnMut(&RobotState) -> bool,
     ) -> Result<RobotState, MotionError> {
         let deadline = Instant::now() + wall_timeout;
-        let mut seen = Vec::new();
         loop {
             let left = deadline.saturating_duration_since(Instant::now());
             if left.is_zero() {
-                self.received = seen;
                 return Err(MotionError::Timeout {
                     what: "see the robot state waited for".into(),
                     waited: wall_timeout,
@@ -779,12 +778,8 @@ impl MotionClient {
                 Ok(_) | Err(MotionError::NoState) => {}
                 Err(e) => return Err(e),
             }
-            let hit = self.received.iter().position(&mut pred);
-            seen.extend_from_slice(&self.received);
-            if let Some(i) = hit {
-                let s = self.received[i];
-                self.received = seen;
-                return Ok(s);
+            if let Some(s) = self.received.iter().find(|s| pred(s)) {
+                return Ok(*s);
             }
         }
     }
