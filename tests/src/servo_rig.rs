@@ -1,21 +1,21 @@
 //! A real `fri-servo` process driven by an in-test lockstep KRC (`fri_servo::testkit::FakeKrc`)
-//! plus an iceoryx2 motion client, for `tests/tests/servo_*.rs`.
+//! plus a [`MotionClient`] (no `sim/clock`: the test steps the KRC itself), for
+//! `tests/tests/servo_*.rs`. Commands go out raw ([`MotionClient::send_raw`]): these tests give
+//! the servo exactly what they mean to, ids and leases included.
 
 use crate::{Proc, bin, config_path, temp_path, unique_prefix};
 use anyhow::{Result, anyhow};
 use fri_servo::testkit::FakeKrc;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use rt_config::KrlConvention;
 use shared_types::fri::Cmd;
 use shared_types::ipc::{IpcSetup, create_node};
 use shared_types::kinematics::JointVector;
 use shared_types::motion::MotionCommand;
-use shared_types::services::{PubSub, open_robot_motion, open_robot_state};
 use shared_types::state::RobotState;
 use std::path::PathBuf;
 use std::time::Duration;
+use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus, MotionTicket};
 
 /// Servo process + fake KRC + motion client on a unique prefix.
 pub struct ServoRig {
@@ -35,12 +35,9 @@ pub struct ServoRig {
     pub commanded: Vec<JointVector>,
     /// The last state read.
     pub last_state: Option<RobotState>,
+    /// The motion client.
+    pub motion: MotionClient,
     _node: Node<ipc::Service>,
-    _motion: PubSub<MotionCommand>,
-    _state: PubSub<RobotState>,
-    publ: Publisher<ipc::Service, MotionCommand, ()>,
-    sub: Subscriber<ipc::Service, RobotState, ()>,
-    next_id: u64,
 }
 
 /// Starts `fri-servo` on port 0 with `config` (default config/tidyarm.toml) and prefix; returns
@@ -81,16 +78,10 @@ impl ServoRig {
         let krc = FakeKrc::new("127.0.0.1".parse().unwrap(), port, cfg.fri.period_s, conv)?;
         let ipc = IpcSetup::new(&prefix).config()?;
         let node = create_node(&ipc, "servo-test")?;
-        let motion = open_robot_motion(&node)?;
-        let state = open_robot_state(&node)?;
-        let publ = motion
-            .publisher_builder()
-            .create()
-            .map_err(|e| anyhow!("publisher: {e:?}"))?;
-        let sub = state
-            .subscriber_builder()
-            .create()
-            .map_err(|e| anyhow!("subscriber: {e:?}"))?;
+        let motion = MotionClient::open(
+            &node,
+            MotionClientOptions::from_config(&cfg, "servo-test").lockstep(false),
+        )?;
         let mut rig = Self {
             servo,
             krc,
@@ -100,12 +91,8 @@ impl ServoRig {
             stats,
             commanded: Vec::new(),
             last_state: None,
+            motion,
             _node: node,
-            _motion: motion,
-            _state: state,
-            publ,
-            sub,
-            next_id: 1,
         };
         if !rig.krc.step_until(500, |k| k.in_command_mode()) {
             return Err(anyhow!("servo never requested command mode"));
@@ -120,8 +107,7 @@ impl ServoRig {
 
     /// A fresh command id.
     pub fn id(&mut self) -> u64 {
-        self.next_id += 1;
-        self.next_id
+        self.motion.next_id()
     }
 
     /// One lockstep cycle; records the commanded joints.
@@ -135,9 +121,7 @@ impl ServoRig {
 
     /// Newest published state (drains the subscriber).
     pub fn state(&mut self) -> Option<RobotState> {
-        while let Ok(Some(s)) = self.sub.receive() {
-            self.last_state = Some(*s.payload());
-        }
+        self.last_state = self.motion.poll();
         self.last_state
     }
 
@@ -163,7 +147,7 @@ impl ServoRig {
 
     /// Sends a command.
     pub fn send(&mut self, c: MotionCommand) {
-        self.publ.send_copy(c).expect("send motion command");
+        self.motion.send_raw(&c).expect("send motion command");
     }
 
     /// Sends a command and steps until the servo has consumed it (accepted or rejected).
@@ -174,6 +158,24 @@ impl ServoRig {
             s.active_id == id || s.result_id == id || s.rejected_id == id
         })
         .unwrap_or_else(|| panic!("command {id} never consumed"))
+    }
+
+    /// Steps (keeping the client's active motion alive) until motion `t` is over; its terminal
+    /// status, or None after `max_cycles`.
+    pub fn run_until_over(&mut self, t: &MotionTicket, max_cycles: usize) -> Option<MotionStatus> {
+        for i in 0..max_cycles {
+            self.step();
+            if i % 2 == 0 {
+                std::thread::sleep(Duration::from_micros(400));
+            }
+            self.state();
+            self.motion.keep_alive().expect("keep-alive");
+            let st = self.motion.status(t);
+            if st.is_terminal() {
+                return Some(st);
+            }
+        }
+        None
     }
 
     /// Robot time of the servo's last state, ns.
@@ -211,4 +213,107 @@ pub fn max_velocity(cmds: &[JointVector], period_s: f64) -> f64 {
     cmds.windows(2)
         .flat_map(|w| (0..7).map(move |j| ((w[1][j] - w[0][j]) / period_s).abs()))
         .fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    //! The motion client's status table against the real servo (the unit tests in
+    //! `tidyarm-client` check it against synthetic states).
+    use super::*;
+    use fri_servo::peer::rest_to_rest;
+    use shared_types::state::stop_cause;
+    use shared_types::trajectory::RejectReason;
+
+    fn rig(tag: &str) -> ServoRig {
+        ServoRig::start(tag, None, KrlConvention::Stanford).expect("servo rig")
+    }
+
+    #[test]
+    fn client_motion_finishes_kept_alive_with_the_short_lease() {
+        let mut r = rig("client_finish");
+        let q0 = r.state().unwrap().q_cmd_rad;
+        // 2 s of motion on a 0.3 s lease: only the keep-alives carry it to the end.
+        let c = rest_to_rest(0, q0, 0.2, 2.0, 0);
+        let t = r.motion.begin(&[c]).unwrap();
+        let st = r.run_until_over(&t, 3000).expect("over");
+        let MotionStatus::Finished {
+            started_robot_ns,
+            ended_robot_ns,
+        } = st
+        else {
+            panic!("{st:?}");
+        };
+        assert!(started_robot_ns >= t.sent_robot_time_ns);
+        let dur = (ended_robot_ns - started_robot_ns) as f64 * 1e-9;
+        assert!((dur - 2.0).abs() < 0.01, "{dur} s by the servo's clock");
+        assert!(
+            r.motion.keepalives_sent() >= 90,
+            "{}",
+            r.motion.keepalives_sent()
+        );
+        assert!(
+            (r.krc.q[0] - c.knots[2].q_rad[0]).abs() < 1e-5,
+            "at the goal"
+        );
+    }
+
+    #[test]
+    fn a_forgotten_motion_stops_within_the_lease() {
+        let mut r = rig("client_expiry");
+        let q0 = r.state().unwrap().q_cmd_rad;
+        let t = r.motion.begin(&[rest_to_rest(0, q0, 0.6, 3.0, 0)]).unwrap();
+        assert!(r.run_until_over(&t, 500).is_none(), "runs a second");
+        r.motion.forget();
+        let forgot = r.now_ns();
+        let mut stopping_at = None;
+        for _ in 0..1000 {
+            r.step();
+            std::thread::sleep(Duration::from_micros(200));
+            if let Some(s) = r.state()
+                && stopping_at.is_none()
+                && matches!(r.motion.status(&t), MotionStatus::Stopping { .. })
+            {
+                stopping_at = Some(s.robot_time_ns);
+            }
+            if r.motion.status(&t).is_terminal() {
+                break;
+            }
+        }
+        assert_eq!(
+            r.motion.status(&t),
+            MotionStatus::Stopped {
+                cause: stop_cause::EXPIRED
+            }
+        );
+        let after = stopping_at.expect("decelerated first") - forgot;
+        assert!(
+            after <= 300_000_000 + 10_000_000,
+            "{after} ns after the last keep-alive"
+        );
+    }
+
+    #[test]
+    fn a_discontinuous_trajectory_is_rejected_and_a_hold_stops() {
+        let mut r = rig("client_reject_hold");
+        let q0 = r.state().unwrap().q_cmd_rad;
+        let mut bad = rest_to_rest(0, q0, 0.3, 2.0, 0);
+        bad.knots[0].q_rad[0] += 0.05;
+        let t = r.motion.begin(&[bad]).unwrap();
+        assert_eq!(
+            r.run_until_over(&t, 1000),
+            Some(MotionStatus::Rejected {
+                id: t.first_id,
+                reason: Some(RejectReason::DiscontinuousStart)
+            })
+        );
+        let t = r.motion.begin(&[rest_to_rest(0, q0, 0.6, 3.0, 0)]).unwrap();
+        assert!(r.run_until_over(&t, 400).is_none());
+        r.motion.hold().unwrap();
+        assert_eq!(
+            r.run_until_over(&t, 3000),
+            Some(MotionStatus::Stopped {
+                cause: stop_cause::HOLD_COMMAND
+            })
+        );
+    }
 }
