@@ -5,9 +5,12 @@
 //!   and oracle;
 //! * [`mod@bench`] — `tidyarm-sim bench-grasp`: single-threaded planning time, the `planner/grasp`
 //!   round trip and the Python peer of the thesis pipeline;
+//! * [`run`] — `tidyarm-sim run`: the supervisor attached to a simulated cell, one run, its
+//!   report;
 //! * [`cell`] — the simulated cell: robot-sim and the production processes, each started with
 //!   its systemd unit's arguments; `tidyarm-sim cell` runs one until SIGINT/SIGTERM.
 
 pub mod bench;
 pub mod cell;
 pub mod eval;
+pub mod run;

@@ -17,6 +17,9 @@ enum Cmd {
     /// Run a simulated cell (robot-sim + fri-servo, camera-grabber, planner with their units'
     /// arguments) until SIGINT/SIGTERM; prints {"prefix", "config", "pg70"} when ready.
     Cell(tidyarm_harness::cell::cli::CellArgs),
+    /// The application on a simulated cell: the cell's processes with their units' arguments,
+    /// then `supervisor run` attached to them; report.json/md and pictures in --out.
+    Run(tidyarm_harness::run::RunArgs),
     /// Evaluate a method on scenarios with the simulator's renderer, judge and oracle.
     EvalGrasp(tidyarm_harness::eval::EvalArgs),
     /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
@@ -35,6 +38,11 @@ fn main() -> anyhow::Result<()> {
         .init();
     match cli.cmd {
         Cmd::Cell(a) => tidyarm_harness::cell::cli::run(&a),
+        Cmd::Run(a) => {
+            let r = tidyarm_harness::run::run(&a)?;
+            println!("{r}");
+            Ok(())
+        }
         Cmd::EvalGrasp(a) => tidyarm_harness::eval::run_cli(&a),
         Cmd::BenchGrasp(a) => tidyarm_harness::bench::run(&a),
     }

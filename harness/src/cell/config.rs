@@ -4,6 +4,7 @@
 //! * `fri.port` — a free UDP port (bound to port 0, read, closed), so cells run side by side;
 //! * `gripper.serial_device` and `gripper.sim_pty_link` — `OUT/pg70.pty`: robot-sim links its
 //!   PG70 pseudo-terminal there and the supervisor opens it as it would a real serial port;
+//! * `supervisor.ledger_path` — `OUT/ledger.jsonl` (the simulated tray is the cell's own);
 //! * `paths.datasets` — made absolute: a relative one is relative to the repository root, which
 //!   [`rt_config::Config::repo_root`] takes from the config file's place, and that moved;
 //! * `camera.source = "sim"` — only when asked (the grabber's unit names no `--source` for the
@@ -15,6 +16,8 @@ use std::path::{Path, PathBuf};
 pub const CELL_CONFIG: &str = "cell.toml";
 /// The file name of the PG70 pseudo-terminal link inside the cell's folder.
 pub const PTY_LINK: &str = "pg70.pty";
+/// The tray ledger of the cell's supervisor (the simulated tray starts empty with the cell).
+pub const LEDGER: &str = "ledger.jsonl";
 
 /// Why the run's configuration could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -125,6 +128,10 @@ pub fn write_cell_config(
     set("fri.port", toml::Value::Integer(i64::from(fri_port)))?;
     set("gripper.serial_device", toml::Value::String(pty.clone()))?;
     set("gripper.sim_pty_link", toml::Value::String(pty))?;
+    set(
+        "supervisor.ledger_path",
+        toml::Value::String(out.join(LEDGER).to_string_lossy().into_owned()),
+    )?;
     set(
         "paths.datasets",
         toml::Value::String(datasets.to_string_lossy().into_owned()),

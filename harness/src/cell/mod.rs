@@ -293,6 +293,7 @@ pub struct SimCell {
     krc_port: u16,
     gripper_pty: PathBuf,
     ready_timeout: Duration,
+    bin_dir: PathBuf,
 }
 
 fn io(action: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> CellError {
@@ -328,6 +329,11 @@ impl SimCell {
         let planner = parse(unit::shipped::PLANNER)?;
         let source_in_config = !grabber.replace_value("--source", "sim");
         let cell = write_cell_config(&opts.config, &out, source_in_config)?;
+        // A new simulated cell has an empty tray: so has its supervisor's ledger.
+        let ledger = out.join(config::LEDGER);
+        if ledger.exists() {
+            std::fs::remove_file(&ledger).map_err(io("remove", &ledger))?;
+        }
         servo.push_args([
             "--stats-out".to_string(),
             out.join("servo-stats.json").to_string_lossy().into_owned(),
@@ -406,6 +412,7 @@ impl SimCell {
             krc_port: 0,
             gripper_pty: PathBuf::new(),
             ready_timeout: opts.ready_timeout,
+            bin_dir: bin_dir.clone(),
             cell,
         };
         for (p, spec) in commands {
@@ -613,6 +620,19 @@ impl SimCell {
             }
         }
         v
+    }
+
+    /// Where the cell's binaries are (the supervisor's too).
+    pub fn bin_dir(&self) -> &Path {
+        &self.bin_dir
+    }
+
+    /// A process spec for another participant of this cell (the supervisor, a tool): `exe` from
+    /// the cell's binary folder, the cell's prefix and iceoryx2 config in its environment.
+    pub fn participant(&self, name: &str, exe: &str) -> ProcSpec {
+        ProcSpec::new(name, self.bin_dir.join(exe))
+            .env(PREFIX_ENV, &self.prefix)
+            .env(CONFIG_ENV, &self.ipc_config)
     }
 
     /// The iceoryx2 prefix of every process of the cell.

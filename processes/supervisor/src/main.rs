@@ -1,21 +1,142 @@
 //! `supervisor`: the tidyarm application process and its tools (subcommands).
 
 use anyhow::Result;
-use clap::{Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use shared_types::ipc::IpcSetup;
+use shared_types::supervisor::OperatorCommandKind;
 use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+use supervisor::app::service::{GraspMethod, Mode, ServiceOptions, Unavailable};
+use supervisor::ctl::{CtlAction, CtlOptions, CtlOutcome};
 
 #[derive(Parser)]
 #[command(
     name = "supervisor",
-    about = "tidyarm supervisor: state machine, motion planning and tools"
+    about = "tidyarm supervisor: the application state machine on a running cell, its operator tools, motion planning tools"
 )]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
 }
 
+#[derive(Args, Clone)]
+struct IpcArgs {
+    /// iceoryx2 prefix (domain); default $TIDYARM_IPC_PREFIX or "tidyarm_".
+    #[arg(long)]
+    prefix: Option<String>,
+    /// iceoryx2 config file (default: config/iceoryx2.toml found upward from cwd/executable).
+    #[arg(long, alias = "iceoryx-config")]
+    ipc_config: Option<PathBuf>,
+}
+
+impl IpcArgs {
+    fn setup(&self) -> IpcSetup {
+        IpcSetup::from_cli(self.prefix.as_deref(), self.ipc_config.clone())
+    }
+}
+
+#[derive(Args, Clone)]
+struct AppArgs {
+    /// System configuration.
+    #[arg(long, default_value = "config/tidyarm.toml")]
+    config: PathBuf,
+    #[command(flatten)]
+    ipc: IpcArgs,
+    /// Tray ledger journal (default: [supervisor] ledger_path of the config).
+    #[arg(long)]
+    ledger: Option<PathBuf>,
+    /// Grasp method.
+    #[arg(long, value_enum, default_value = "improved")]
+    method: GraspMethod,
+    /// Stop picking once this many objects are on the tray.
+    #[arg(long, default_value_t = 16)]
+    max_objects: usize,
+    /// Plan from the start frame only (no second frame a stereo baseline away, so no object
+    /// heights: the guarded descents start higher).
+    #[arg(long)]
+    single_frame: bool,
+    /// Seconds to wait for the servo's first state and for command mode.
+    #[arg(long, default_value_t = 60.0)]
+    attach_timeout_s: f64,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CtlVerb {
+    Status,
+    Start,
+    Pause,
+    Resume,
+    Stop,
+    Unpack,
+    ConfirmCleared,
+    Ack,
+}
+
+#[derive(Subcommand)]
+enum LedgerCmd {
+    /// What replaying the journal yields: the objects on the tray, the jaws, the records.
+    Show {
+        /// The journal.
+        file: PathBuf,
+        /// JSON on stdout: {"on_tray", "in_hand", "records", "torn_bytes", ...}.
+        #[arg(long)]
+        json: bool,
+        /// Truncate a torn or NUL-filled tail back to the last complete record.
+        #[arg(long)]
+        repair: bool,
+    },
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// One run on the running cell (attached by prefix, the PG70 on gripper.serial_device):
+    /// starts at once, writes report.json, report.md and pictures to --out, exits when it ends.
+    Run {
+        #[command(flatten)]
+        app: AppArgs,
+        /// Report folder.
+        #[arg(long, default_value = "out/run")]
+        out: PathBuf,
+        /// A name for the run in the report (e.g. the simulated scenario).
+        #[arg(long, default_value = "")]
+        label: String,
+    },
+    /// The service (systemd unit): attached to the running cell, idle until `ctl start`; after a
+    /// run it waits for the next command. Reports go to --out/run-NNN.
+    Serve {
+        #[command(flatten)]
+        app: AppArgs,
+        /// Report folder.
+        #[arg(long, default_value = "/var/lib/tidyarm/runs")]
+        out: PathBuf,
+    },
+    /// Operator control of a running supervisor: status | start | pause | resume | stop |
+    /// unpack | confirm-cleared | ack. `stop` also publishes a Stop on robot/stop itself.
+    Ctl {
+        /// What to do.
+        #[arg(value_enum)]
+        verb: CtlVerb,
+        /// `unpack`: hand over only the tray object with this ledger id.
+        #[arg(long)]
+        id: Option<u64>,
+        /// JSON on stdout.
+        #[arg(long)]
+        json: bool,
+        /// `status`: print every change until SIGINT.
+        #[arg(long)]
+        watch: bool,
+        /// Seconds to wait for the supervisor.
+        #[arg(long, default_value_t = 5.0)]
+        timeout_s: f64,
+        #[command(flatten)]
+        ipc: IpcArgs,
+    },
+    /// The tray ledger journal.
+    Ledger {
+        #[command(subcommand)]
+        cmd: LedgerCmd,
+    },
     /// Plan and execute the thesis's motion sequence and write report.json, report.md and plots.
     MotionBench {
         /// Config file.
@@ -53,36 +174,6 @@ enum Cmd {
         #[arg(long)]
         prefix: Option<String>,
     },
-    /// The application on the simulated cell: pick every object of a scenario from the table,
-    /// pack it on the tray, then unpack the tray to the person at the handover; writes
-    /// report.json, report.md, the tray ledger and pictures to --out.
-    Run {
-        /// Config file.
-        #[arg(long, default_value = "config/tidyarm.toml")]
-        config: PathBuf,
-        /// robot-sim scenario (objects on the table).
-        #[arg(long, default_value = "scenarios/thesis/prototype-run.toml")]
-        scenario: PathBuf,
-        /// Output directory.
-        #[arg(long, default_value = "out/run")]
-        out: PathBuf,
-        /// iceoryx2 prefix (default: unique per process).
-        #[arg(long)]
-        prefix: Option<String>,
-        /// Grasp method: thesis | improved.
-        #[arg(long, default_value = "improved")]
-        method: String,
-        /// Stop picking once this many objects are on the tray.
-        #[arg(long, default_value_t = 16)]
-        max_objects: usize,
-        /// Tray ledger journal (default: OUT/ledger.jsonl, started empty like the simulated tray).
-        #[arg(long)]
-        ledger: Option<PathBuf>,
-        /// Plan from the start frame only (no second frame a stereo baseline away, so no
-        /// object heights: the guarded descents start higher).
-        #[arg(long)]
-        single_frame: bool,
-    },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
         /// Config file (tool transform, limits).
@@ -97,9 +188,116 @@ enum Cmd {
     },
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
-    match cli.cmd {
+fn service_options(app: AppArgs, out: PathBuf, mode: Mode, label: String) -> ServiceOptions {
+    ServiceOptions {
+        config: app.config,
+        ipc: app.ipc.setup(),
+        out,
+        ledger: app.ledger,
+        mode,
+        method: app.method,
+        max_objects: app.max_objects,
+        stereo: !app.single_frame,
+        label,
+        attach_timeout: Duration::from_secs_f64(app.attach_timeout_s.max(0.1)),
+    }
+}
+
+fn run(cmd: Cmd) -> Result<ExitCode> {
+    match cmd {
+        Cmd::Run { app, out, label } => {
+            let opts = service_options(app, out, Mode::Run, label);
+            let end = supervisor::app::service::run(&opts, &mut |_| {})?;
+            if let Some(r) = &end.report {
+                println!("{r}");
+            }
+            Ok(match end.last_run {
+                Some(supervisor::app::machine::RunEnd::Faulted(
+                    supervisor::app::machine::FaultReason::Signal,
+                )) => ExitCode::SUCCESS,
+                Some(supervisor::app::machine::RunEnd::Faulted(_)) => ExitCode::from(1),
+                _ => ExitCode::SUCCESS,
+            })
+        }
+        Cmd::Serve { app, out } => {
+            let opts = service_options(app, out, Mode::Serve, String::new());
+            supervisor::app::service::run(&opts, &mut |_| {})?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Ctl {
+            verb,
+            id,
+            json,
+            watch,
+            timeout_s,
+            ipc,
+        } => {
+            let action = match verb {
+                CtlVerb::Status => CtlAction::Status,
+                CtlVerb::Start => CtlAction::Command(OperatorCommandKind::Start),
+                CtlVerb::Pause => CtlAction::Command(OperatorCommandKind::Pause),
+                CtlVerb::Resume => CtlAction::Command(OperatorCommandKind::Resume),
+                CtlVerb::Stop => CtlAction::Command(OperatorCommandKind::Stop),
+                CtlVerb::Unpack => CtlAction::Command(OperatorCommandKind::Unpack),
+                CtlVerb::ConfirmCleared => CtlAction::Command(OperatorCommandKind::ConfirmCleared),
+                CtlVerb::Ack => CtlAction::Command(OperatorCommandKind::Ack),
+            };
+            let o = CtlOptions {
+                ipc: ipc.setup(),
+                action,
+                arg: id.unwrap_or(0),
+                json,
+                watch,
+                timeout: Duration::from_secs_f64(timeout_s.max(0.0)),
+            };
+            Ok(match supervisor::ctl::run(&o)? {
+                CtlOutcome::Ok => ExitCode::SUCCESS,
+                CtlOutcome::Refused => ExitCode::from(1),
+                CtlOutcome::NoSupervisor => ExitCode::from(69),
+            })
+        }
+        Cmd::Ledger {
+            cmd: LedgerCmd::Show { file, json, repair },
+        } => {
+            let replay = if repair {
+                let l = supervisor::app::ledger::Ledger::open(&file)?;
+                let mut r = l.replay().clone();
+                // What was cut off is reported as it was found.
+                r.torn_bytes = supervisor::app::ledger::Replay::read(&file)?.torn_bytes;
+                r
+            } else {
+                supervisor::app::ledger::Replay::read(&file)?
+            };
+            if json {
+                println!("{}", replay.to_json());
+            } else {
+                println!(
+                    "{}: {} record(s), {} object(s) on the tray, jaws {}, torn tail {} byte(s){}",
+                    file.display(),
+                    replay.records,
+                    replay.on_tray.len(),
+                    replay.in_hand.as_ref().map_or("empty".to_string(), |e| format!(
+                        "holding {}",
+                        if e.id == 0 { "a new object".to_string() } else { format!("tray object {}", e.id) }
+                    )),
+                    replay.torn_bytes,
+                    if repair && replay.torn_bytes > 0 { " (truncated)" } else { "" }
+                );
+                for e in &replay.on_tray {
+                    println!(
+                        "  {:>3}: slot ({:.0}, {:.0}) mm, {:.0} × {:.0} mm, height {:.0} mm, held at {:.1} mm",
+                        e.id,
+                        e.x_m * 1e3,
+                        e.y_m * 1e3,
+                        e.w_m * 1e3,
+                        e.h_m * 1e3,
+                        e.height_m * 1e3,
+                        e.grip_width_m * 1e3
+                    );
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Cmd::MotionBench {
             config,
             objects,
@@ -120,6 +318,7 @@ fn main() -> Result<()> {
             };
             let report = supervisor::motion::bench::run_cli(&opts)?;
             println!("{}", serde_json::to_string(&report)?);
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Demo {
             config,
@@ -132,9 +331,7 @@ fn main() -> Result<()> {
                 prefix,
             })?;
             println!("{}", serde_json::to_string(&report)?);
-        }
-        Cmd::Run { .. } => {
-            anyhow::bail!("supervisor run is being moved onto the state machine");
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::IkBench {
             config,
@@ -143,7 +340,31 @@ fn main() -> Result<()> {
         } => {
             let r = supervisor::motion::ikbench::run(&config, poses, seed)?;
             println!("{}", serde_json::to_string(&r)?);
+            Ok(ExitCode::SUCCESS)
         }
     }
-    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .init();
+    match run(cli.cmd) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("supervisor: error: {e:#}");
+            if e.chain().any(|c| c.downcast_ref::<rt_config::ConfigError>().is_some()) {
+                ExitCode::from(78)
+            } else if e.chain().any(|c| c.downcast_ref::<Unavailable>().is_some()) {
+                ExitCode::from(69)
+            } else {
+                ExitCode::from(1)
+            }
+        }
+    }
 }

@@ -11,8 +11,10 @@
 //! * [`ledger`] — the tray ledger journal;
 //! * [`report`] — the run report and its pictures.
 
+pub mod cell;
 pub mod ledger;
 pub mod machine;
 pub mod ports;
 pub mod report;
+pub mod service;
 pub mod task;

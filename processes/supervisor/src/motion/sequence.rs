@@ -131,6 +131,9 @@ impl SequenceMove {
     }
 }
 
+/// Via points closer than this to a guarded approach's pre-approach point are dropped, m.
+pub const MIN_VIA_GAP_M: f64 = 0.005;
+
 /// What [`SequenceGeometry::guarded_approach`] needs to know of one guarded approach.
 #[derive(Debug, Clone)]
 pub struct GuardedApproach {
@@ -332,6 +335,16 @@ impl SequenceGeometry {
             a.contact_z - self.overtravel_m - target.translation.vector.z,
         );
         let (mut wps, mut labels): (Vec<Waypoint>, Vec<String>) = a.via.into_iter().unzip();
+        // A via point a few millimetres from the pre-approach point (travel height at the
+        // pre-approach height) would leave a sliver of a segment that no blend can take at speed:
+        // the path goes straight to the pre-approach point instead.
+        if wps
+            .last()
+            .is_some_and(|w| (w.pose.translation.vector - pre.translation.vector).norm() < MIN_VIA_GAP_M)
+        {
+            wps.pop();
+            labels.pop();
+        }
         wps.push(self.wp(pre));
         wps.push(self.sharp(g_start));
         wps.push(self.sharp(end));

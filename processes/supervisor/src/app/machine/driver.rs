@@ -317,6 +317,9 @@ impl Machine {
         arg: u64,
         io: &mut Io<'_>,
     ) -> Result<String, String> {
+        if let Some(st) = io.motion.state() {
+            self.now_ns = self.now_ns.max(st.robot_time_ns);
+        }
         let r = self.take_command(kind, arg, io);
         io.events.emit(
             event_kind::COMMAND,
@@ -483,6 +486,46 @@ impl Machine {
         self.fault = Some(FaultReason::Signal);
         self.last_error = FaultReason::Signal.to_string();
         self.go(StateKind::Stopping, io);
+    }
+
+    /// Whether the machine needs robot time cycle by cycle (it moves or waits for a motion, a
+    /// frame, a planner, the jaws or the person); false while it waits for an operator.
+    pub fn wants_ticks(&self) -> bool {
+        !matches!(
+            self.state,
+            StateKind::Idle | StateKind::Done | StateKind::Faulted | StateKind::WaitCleared | StateKind::Paused
+        )
+    }
+
+    /// The process watchdog saw no fresh robot state for `waited` of wall time while working:
+    /// the servo or the controller is gone.
+    pub fn lost_robot_state(&mut self, io: &mut Io<'_>, waited: std::time::Duration) {
+        if !self.wants_ticks() || self.state == StateKind::Stopping {
+            return;
+        }
+        let next = self.fault_now(
+            FaultReason::Port(format!(
+                "no fresh robot/state for {:.0} s of wall time during {} (fri-servo or the KRC is gone)",
+                waited.as_secs_f64(),
+                self.state.name()
+            )),
+            io,
+        );
+        self.go(next, io);
+    }
+
+    /// Ends the current run as it stands (a fault or a signal ended it) and returns its record.
+    pub fn finish_run(&mut self) -> Option<RunRecord> {
+        if self.run == 0 || self.run_end.is_some() && !self.report_due {
+            return None;
+        }
+        self.close_phase(false);
+        self.run_end = Some(match &self.fault {
+            Some(f) => RunEnd::Faulted(f.clone()),
+            None => RunEnd::LeftOnTray(self.ledger.entries().len()),
+        });
+        self.report_due = true;
+        self.take_report()
     }
 
     /// Whether the arm holds still and the machine waits for an operator.

@@ -1,0 +1,187 @@
+//! `tidyarm-sim run`: the application on a simulated cell. The cell's processes start with their
+//! units' arguments ([`crate::cell`]); then `supervisor run` attaches to them as a separate
+//! process, exactly as on a real cell (by iceoryx2 prefix, the PG70 on `gripper.serial_device`,
+//! here robot-sim's PTY), runs one pick–place–unpack run and writes its report to `--out`. The
+//! harness prints the supervisor's progress (from `supervisor/status`) on stderr and the report
+//! JSON on stdout; SIGINT/SIGTERM stop the supervisor (the arm holds) and then the cell.
+
+use anyhow::{Context, Result, anyhow, bail};
+use clap::Args;
+use shared_types::ipc::create_node;
+use shared_types::supervisor::{SupervisorStatus, open_supervisor_status};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+use tidyarm_client::procgroup::ManagedChild;
+
+use crate::cell::{CellProcess, Clock, SimCell, SimCellOptions};
+
+/// Options of `tidyarm-sim run`.
+#[derive(Debug, Clone, Args)]
+pub struct RunArgs {
+    /// System configuration.
+    #[arg(long, default_value = "config/tidyarm.toml")]
+    pub config: PathBuf,
+    /// robot-sim scenario (objects on the table).
+    #[arg(long, default_value = "scenarios/thesis/prototype-run.toml")]
+    pub scenario: PathBuf,
+    /// Output folder: report, ledger, logs, pictures.
+    #[arg(long, default_value = "out/run")]
+    pub out: PathBuf,
+    /// Grasp method.
+    #[arg(long, value_enum, default_value = "improved")]
+    pub method: Method,
+    /// Stop picking once this many objects are on the tray.
+    #[arg(long, default_value_t = 16)]
+    pub max_objects: usize,
+    /// Plan from the start frame only (no stereo heights).
+    #[arg(long)]
+    pub single_frame: bool,
+    /// iceoryx2 prefix (default: a fresh one).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// robot-sim's clock.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub clock: Clock,
+}
+
+/// The grasp method (the supervisor's `--method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// The thesis's.
+    Thesis,
+    /// The improved one.
+    Improved,
+}
+
+impl Method {
+    fn as_arg(self) -> &'static str {
+        match self {
+            Self::Thesis => "thesis",
+            Self::Improved => "improved",
+        }
+    }
+}
+
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    INTERRUPTED.store(true, Ordering::SeqCst);
+}
+
+/// Starts the cell, runs the supervisor attached to it, and returns its report.
+pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
+    std::fs::create_dir_all(&a.out).with_context(|| format!("unable to create {}", a.out.display()))?;
+    let out = std::path::absolute(&a.out)?;
+    // The planner writes this run's grasp overlays here.
+    let overlays = out.join("overlays");
+    let _ = std::fs::remove_dir_all(&overlays);
+    let _ = std::fs::remove_file(out.join("report.json"));
+    // SAFETY: the handler only stores to an atomic.
+    unsafe {
+        libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+        libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+    }
+    let mut opts = SimCellOptions::new(&a.config, &out)
+        .scenario(&a.scenario)
+        .clock(a.clock)
+        .extra_args(
+            CellProcess::Planner,
+            ["--overlay-dir".to_string(), overlays.to_string_lossy().into_owned()],
+        );
+    if let Some(p) = &a.prefix {
+        opts = opts.prefix(p.clone());
+    }
+    eprintln!("tidyarm-sim: starting the simulated cell in {}", out.display());
+    let mut cell = SimCell::start(opts)?;
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        "--config".into(),
+        cell.config_path().to_string_lossy().into_owned(),
+        "--ipc-config".into(),
+        cell.ipc_config().to_string_lossy().into_owned(),
+        "--out".into(),
+        out.to_string_lossy().into_owned(),
+        "--label".into(),
+        a.scenario.to_string_lossy().into_owned(),
+        "--method".into(),
+        a.method.as_arg().into(),
+        "--max-objects".into(),
+        a.max_objects.to_string(),
+    ];
+    if a.single_frame {
+        args.push("--single-frame".into());
+    }
+    let spec = cell
+        .participant("supervisor", "supervisor")
+        .args(args)
+        .stderr_to(out.join("supervisor.log"))
+        .stop_grace(Duration::from_secs(20));
+    eprintln!("tidyarm-sim: supervisor attached: {}", spec.command_line());
+    let mut sup = ManagedChild::spawn(spec)?;
+    let node = create_node(&cell.ipc().config()?, &format!("tidyarm-sim-{}", std::process::id()))?;
+    let svc = open_supervisor_status(&node)?;
+    let sub = svc
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow!("unable to subscribe supervisor/status since {e:?}"))?;
+    let mut last: Option<SupervisorStatus> = None;
+    let mut forwarded = false;
+    let status = loop {
+        while let Some(s) = sub.receive().map_err(|e| anyhow!("supervisor/status: {e:?}"))? {
+            let s = *s.payload();
+            let fresh = last.as_ref().is_none_or(|l| l.state != s.state || l.object != s.object || l.run != s.run);
+            if fresh {
+                eprintln!(
+                    "tidyarm-sim: [{:8.3} s] {}{}",
+                    s.robot_time_ns as f64 * 1e-9,
+                    s.phase_text(),
+                    match s.last_error_text() {
+                        e if e.is_empty() || s.state_name() != "faulted" => String::new(),
+                        e => format!(" — {e}"),
+                    }
+                );
+            }
+            last = Some(s);
+        }
+        if INTERRUPTED.load(Ordering::SeqCst) && !forwarded {
+            eprintln!("tidyarm-sim: interrupted: stopping the supervisor (the arm holds), then the cell");
+            sup.signal(libc::SIGTERM);
+            forwarded = true;
+        }
+        if let Some(st) = sup.wait_timeout(Duration::from_millis(20)) {
+            break st;
+        }
+        if let Some((p, st)) = cell.exited().into_iter().next() {
+            sup.signal(libc::SIGTERM);
+            let _ = sup.wait_timeout(Duration::from_secs(20));
+            bail!("the cell's {p} exited ({st}) during the run; see {}", out.join(format!("{p}.log")).display());
+        }
+    };
+    // The supervisor's last status (published just before it exited).
+    std::thread::sleep(Duration::from_millis(20));
+    while let Ok(Some(s)) = sub.receive() {
+        let s = *s.payload();
+        if last.as_ref().is_none_or(|l| l.state != s.state) {
+            eprintln!("tidyarm-sim: [{:8.3} s] {}", s.robot_time_ns as f64 * 1e-9, s.phase_text());
+        }
+        last = Some(s);
+    }
+    drop(cell);
+    let report = out.join("report.json");
+    let text = std::fs::read_to_string(&report).with_context(|| {
+        format!(
+            "the supervisor exited ({status}) without a report; see {}",
+            out.join("supervisor.log").display()
+        )
+    })?;
+    let json: serde_json::Value = serde_json::from_str(&text)?;
+    if !status.success() {
+        eprintln!(
+            "tidyarm-sim: the supervisor exited ({status}); the run ended with {}; see {}",
+            json["run_end"],
+            out.join("supervisor.log").display()
+        );
+    }
+    Ok(json)
+}
