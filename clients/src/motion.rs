@@ -88,6 +88,12 @@ pub const TRACKED_MOTIONS: usize = 16;
 /// the next state at most, before it checks its own deadline again.
 const TICK_SLICE: Duration = Duration::from_millis(100);
 
+/// Lockstep: wall time given to the servo's helper after a command was sent, before the next
+/// cycle goes out.
+const LOCKSTEP_SEND_SETTLE: Duration = Duration::from_micros(300);
+/// Lockstep: wall time per cycle while the active motion's lease is less than half left.
+const LOCKSTEP_LEASE_SETTLE: Duration = Duration::from_millis(2);
+
 /// How a [`MotionClient`] behaves.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MotionClientOptions {
@@ -573,6 +579,8 @@ pub struct MotionClient {
     keepalive_period_ns: u64,
     last_keepalive_ns: u64,
     keepalives_sent: u64,
+    /// A command went out since the last tick (lockstep: give the servo's helper a moment).
+    sent_since_tick: bool,
 }
 
 impl MotionClient {
@@ -630,6 +638,7 @@ impl MotionClient {
             keepalive_period_ns,
             last_keepalive_ns: 0,
             keepalives_sent: 0,
+            sent_since_tick: false,
         })
     }
 
@@ -697,6 +706,9 @@ impl MotionClient {
         self.received.clear();
         let before = self.latest.map(|s| s.robot_time_ns);
         let now = before.unwrap_or(0);
+        if self.clock.is_some() {
+            self.settle_lockstep_delivery();
+        }
         if let Some(c) = self.clock.as_mut() {
             c.set_idle_for(1, now)
                 .map_err(|source| MotionError::Clock {
@@ -733,6 +745,28 @@ impl MotionClient {
         self.keep_alive()?;
         let state = self.latest.ok_or(MotionError::NoState)?;
         Ok(Tick { state, fresh })
+    }
+
+    /// Lockstep only. The servo's helper thread moves commands from `robot/motion` into its
+    /// ring asynchronously; in lockstep the next cycle goes out as soon as this client lets it,
+    /// so on a loaded machine a starved helper could let cycles pass before it hands over a
+    /// keep-alive — robot time that a real cell would never lose. After a send the client gives
+    /// the helper a moment of wall time before it lets the next cycle go, and while the servo's
+    /// lease on the active motion runs short (its keep-alives not applied yet) it waits longer.
+    /// Wall time only: robot time is unaffected, and on a real cell this is never called.
+    fn settle_lockstep_delivery(&mut self) {
+        if std::mem::take(&mut self.sent_since_tick) {
+            std::thread::sleep(LOCKSTEP_SEND_SETTLE);
+        }
+        let Some(s) = self.latest else { return };
+        if self.active.is_some()
+            && s.is_moving()
+            && s.valid_until_robot_time_ns
+                < s.robot_time_ns
+                    .saturating_add(s_to_ns(0.5 * self.opts.lease_s))
+        {
+            std::thread::sleep(LOCKSTEP_LEASE_SETTLE);
+        }
     }
 
     /// Lockstep: idle, so robot time runs freely (e.g. while waiting for an operator). Keep-alives
@@ -802,6 +836,7 @@ impl MotionClient {
     }
 
     fn send_delivered(&mut self, c: &MotionCommand) -> Result<(), MotionError> {
+        self.sent_since_tick = true;
         match self.send_raw(c)? {
             0 => Err(MotionError::NotDelivered {
                 id: c.id,

@@ -71,7 +71,8 @@ extern "C" fn on_signal(_: libc::c_int) {
 
 /// Starts the cell, runs the supervisor attached to it, and returns its report.
 pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
-    std::fs::create_dir_all(&a.out).with_context(|| format!("unable to create {}", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("unable to create {}", a.out.display()))?;
     let out = std::path::absolute(&a.out)?;
     // The planner writes this run's grasp overlays here.
     let overlays = out.join("overlays");
@@ -87,12 +88,18 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         .clock(a.clock)
         .extra_args(
             CellProcess::Planner,
-            ["--overlay-dir".to_string(), overlays.to_string_lossy().into_owned()],
+            [
+                "--overlay-dir".to_string(),
+                overlays.to_string_lossy().into_owned(),
+            ],
         );
     if let Some(p) = &a.prefix {
         opts = opts.prefix(p.clone());
     }
-    eprintln!("tidyarm-sim: starting the simulated cell in {}", out.display());
+    eprintln!(
+        "tidyarm-sim: starting the simulated cell in {}",
+        out.display()
+    );
     let mut cell = SimCell::start(opts)?;
     let mut args: Vec<String> = vec![
         "run".into(),
@@ -119,7 +126,10 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         .stop_grace(Duration::from_secs(20));
     eprintln!("tidyarm-sim: supervisor attached: {}", spec.command_line());
     let mut sup = ManagedChild::spawn(spec)?;
-    let node = create_node(&cell.ipc().config()?, &format!("tidyarm-sim-{}", std::process::id()))?;
+    let node = create_node(
+        &cell.ipc().config()?,
+        &format!("tidyarm-sim-{}", std::process::id()),
+    )?;
     let svc = open_supervisor_status(&node)?;
     let sub = svc
         .subscriber_builder()
@@ -128,9 +138,14 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     let mut last: Option<SupervisorStatus> = None;
     let mut forwarded = false;
     let status = loop {
-        while let Some(s) = sub.receive().map_err(|e| anyhow!("supervisor/status: {e:?}"))? {
+        while let Some(s) = sub
+            .receive()
+            .map_err(|e| anyhow!("supervisor/status: {e:?}"))?
+        {
             let s = *s.payload();
-            let fresh = last.as_ref().is_none_or(|l| l.state != s.state || l.object != s.object || l.run != s.run);
+            let fresh = last
+                .as_ref()
+                .is_none_or(|l| l.state != s.state || l.object != s.object || l.run != s.run);
             if fresh {
                 eprintln!(
                     "tidyarm-sim: [{:8.3} s] {}{}",
@@ -145,7 +160,9 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
             last = Some(s);
         }
         if INTERRUPTED.load(Ordering::SeqCst) && !forwarded {
-            eprintln!("tidyarm-sim: interrupted: stopping the supervisor (the arm holds), then the cell");
+            eprintln!(
+                "tidyarm-sim: interrupted: stopping the supervisor (the arm holds), then the cell"
+            );
             sup.signal(libc::SIGTERM);
             forwarded = true;
         }
@@ -155,7 +172,10 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         if let Some((p, st)) = cell.exited().into_iter().next() {
             sup.signal(libc::SIGTERM);
             let _ = sup.wait_timeout(Duration::from_secs(20));
-            bail!("the cell's {p} exited ({st}) during the run; see {}", out.join(format!("{p}.log")).display());
+            bail!(
+                "the cell's {p} exited ({st}) during the run; see {}",
+                out.join(format!("{p}.log")).display()
+            );
         }
     };
     // The supervisor's last status (published just before it exited).
@@ -163,7 +183,11 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     while let Ok(Some(s)) = sub.receive() {
         let s = *s.payload();
         if last.as_ref().is_none_or(|l| l.state != s.state) {
-            eprintln!("tidyarm-sim: [{:8.3} s] {}", s.robot_time_ns as f64 * 1e-9, s.phase_text());
+            eprintln!(
+                "tidyarm-sim: [{:8.3} s] {}",
+                s.robot_time_ns as f64 * 1e-9,
+                s.phase_text()
+            );
         }
         last = Some(s);
     }

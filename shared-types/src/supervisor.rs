@@ -178,9 +178,11 @@ pub mod outcome {
     pub const NOT_PLANNABLE: u32 = 19;
     /// The ledger could not be written.
     pub const LEDGER_ERROR: u32 = 20;
+    /// The lift met resistance (the object pivoted in the jaws or snagged): let go on the table.
+    pub const LIFT_BLOCKED: u32 = 21;
 
     /// Names, indexed by code (`""` = no outcome).
-    pub const NAMES: [&str; 21] = [
+    pub const NAMES: [&str; 22] = [
         "",
         "NO_OBJECTS",
         "NO_GRASP",
@@ -202,6 +204,7 @@ pub mod outcome {
         "STOPPED",
         "NOT_PLANNABLE",
         "LEDGER_ERROR",
+        "LIFT_BLOCKED",
     ];
 }
 

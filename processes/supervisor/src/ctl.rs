@@ -5,12 +5,25 @@
 
 use anyhow::{Result, anyhow};
 use shared_types::ipc::{IpcSetup, create_node};
+use shared_types::services::open_robot_state;
+use shared_types::state::{RobotState, fault};
 use shared_types::supervisor::{
-    OperatorCommand, OperatorCommandKind, SupervisorStatus, open_supervisor_command, open_supervisor_status,
+    OperatorCommand, OperatorCommandKind, SupervisorStatus, open_supervisor_command,
+    open_supervisor_status,
 };
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tidyarm_client::stop::StopClient;
+
+fn newest_state(
+    sub: &iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, RobotState, ()>,
+) -> Option<RobotState> {
+    let mut newest = None;
+    while let Ok(Some(s)) = sub.receive() {
+        newest = Some(*s.payload());
+    }
+    newest
+}
 
 /// What `ctl` does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -84,7 +97,11 @@ fn print_status(s: &SupervisorStatus, json: bool) {
         s.grasped,
         s.placed,
         s.handed_over,
-        if failed.is_empty() { "none".to_string() } else { failed.join(", ") },
+        if failed.is_empty() {
+            "none".to_string()
+        } else {
+            failed.join(", ")
+        },
         s.ledger_records,
         s.servo_faults,
         s.robot_time_ns as f64 * 1e-9,
@@ -95,7 +112,10 @@ fn print_status(s: &SupervisorStatus, json: bool) {
     );
 }
 
-fn status(node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>, o: &CtlOptions) -> Result<CtlOutcome> {
+fn status(
+    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    o: &CtlOptions,
+) -> Result<CtlOutcome> {
     let svc = open_supervisor_status(node)?;
     let sub = svc
         .subscriber_builder()
@@ -156,17 +176,52 @@ fn command(
     kind: OperatorCommandKind,
 ) -> Result<CtlOutcome> {
     let mut stop_sent = false;
+    let mut stop_confirmed = false;
     if kind == OperatorCommandKind::Stop {
+        // A fresh publisher reaches only the subscribers it has connected to: send until the
+        // servo's subscriber took it (a stop nobody received is no stop).
         let mut stop = StopClient::open(node, "supervisor ctl")?;
-        stop.stop(0)?;
-        stop_sent = true;
+        let states = open_robot_state(node)?;
+        let sub = states
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("unable to subscribe robot/state since {e:?}"))?;
+        let before = newest_state(&sub).map_or(0, |s| s.stats.stop_requests);
+        let deadline = Instant::now() + o.timeout.max(Duration::from_secs(1));
+        loop {
+            if stop.stop(0)? > 0 {
+                stop_sent = true;
+                break;
+            }
+            if Instant::now() > deadline {
+                eprintln!(
+                    "supervisor ctl: no servo subscribes robot/stop on prefix {:?}: the Stop reached nobody",
+                    o.ipc.prefix
+                );
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        // The sample lives in this process's shared memory: stay until the servo has taken it
+        // (its robot/state counts it), or a second has passed.
+        let confirm = Instant::now() + Duration::from_secs(1);
+        while stop_sent && Instant::now() < confirm {
+            if newest_state(&sub).is_some_and(|s| {
+                s.stats.stop_requests > before || s.faults & fault::STOP_REQUESTED != 0
+            }) {
+                stop_confirmed = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
     let svc = open_supervisor_command(node)?;
     let client = svc
         .client_builder()
         .create()
         .map_err(|e| anyhow!("unable to create a supervisor/command client since {e:?}"))?;
-    let request_id = (std::process::id() as u64) << 20 | (shared_types::clock::monotonic_ns() & 0xfffff);
+    let request_id =
+        (std::process::id() as u64) << 20 | (shared_types::clock::monotonic_ns() & 0xfffff);
     let mut c = OperatorCommand::new(kind, request_id, "supervisor ctl");
     c.arg = o.arg;
     let deadline = Instant::now() + o.timeout;
@@ -192,10 +247,13 @@ fn command(
         if o.json {
             println!(
                 "{}",
-                serde_json::json!({"command": kind.name(), "robot_stop": stop_sent, "accepted": null, "reason": "no supervisor answered"})
+                serde_json::json!({"command": kind.name(), "robot_stop": stop_sent, "robot_stop_confirmed": stop_confirmed, "accepted": null, "reason": "no supervisor answered"})
             );
         } else if stop_sent {
-            println!("robot/stop: Stop sent; the supervisor did not answer within {:.1} s", o.timeout.as_secs_f64());
+            println!(
+                "robot/stop: Stop sent; the supervisor did not answer within {:.1} s",
+                o.timeout.as_secs_f64()
+            );
         } else {
             eprintln!(
                 "supervisor ctl: no supervisor answered {} within {:.1} s on prefix {:?}",
@@ -204,7 +262,11 @@ fn command(
                 o.ipc.prefix
             );
         }
-        return Ok(if stop_sent { CtlOutcome::Ok } else { CtlOutcome::NoSupervisor });
+        return Ok(if stop_sent {
+            CtlOutcome::Ok
+        } else {
+            CtlOutcome::NoSupervisor
+        });
     };
     let accepted = r.accepted != 0;
     if o.json {
@@ -213,6 +275,7 @@ fn command(
             serde_json::json!({
                 "command": kind.name(),
                 "robot_stop": stop_sent,
+                "robot_stop_confirmed": stop_confirmed,
                 "accepted": accepted,
                 "reason": r.reason_text(),
                 "state": shared_types::supervisor::state_name(r.state),
@@ -227,5 +290,9 @@ fn command(
             shared_types::supervisor::state_name(r.state)
         );
     }
-    Ok(if accepted || stop_sent { CtlOutcome::Ok } else { CtlOutcome::Refused })
+    Ok(if accepted || stop_sent {
+        CtlOutcome::Ok
+    } else {
+        CtlOutcome::Refused
+    })
 }

@@ -276,12 +276,23 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     file.display(),
                     replay.records,
                     replay.on_tray.len(),
-                    replay.in_hand.as_ref().map_or("empty".to_string(), |e| format!(
-                        "holding {}",
-                        if e.id == 0 { "a new object".to_string() } else { format!("tray object {}", e.id) }
-                    )),
+                    replay
+                        .in_hand
+                        .as_ref()
+                        .map_or("empty".to_string(), |e| format!(
+                            "holding {}",
+                            if e.id == 0 {
+                                "a new object".to_string()
+                            } else {
+                                format!("tray object {}", e.id)
+                            }
+                        )),
                     replay.torn_bytes,
-                    if repair && replay.torn_bytes > 0 { " (truncated)" } else { "" }
+                    if repair && replay.torn_bytes > 0 {
+                        " (truncated)"
+                    } else {
+                        ""
+                    }
                 );
                 for e in &replay.on_tray {
                     println!(
@@ -358,7 +369,9 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             eprintln!("supervisor: error: {e:#}");
-            if e.chain().any(|c| c.downcast_ref::<rt_config::ConfigError>().is_some()) {
+            if e.chain()
+                .any(|c| c.downcast_ref::<rt_config::ConfigError>().is_some())
+            {
                 ExitCode::from(78)
             } else if e.chain().any(|c| c.downcast_ref::<Unavailable>().is_some()) {
                 ExitCode::from(69)

@@ -61,7 +61,9 @@ impl MotionPort for CellMotion {
         };
         match self.client.status(t) {
             MotionStatus::Pending => MotionProgress::Pending,
-            MotionStatus::Running { traj_time_s, .. } => MotionProgress::Running { t_s: traj_time_s },
+            MotionStatus::Running { traj_time_s, .. } => {
+                MotionProgress::Running { t_s: traj_time_s }
+            }
             MotionStatus::Stopping { .. } => MotionProgress::Stopping,
             MotionStatus::GuardTriggered { at_rest: false, .. } => MotionProgress::Stopping,
             MotionStatus::Finished { .. } => MotionProgress::Finished,
@@ -96,7 +98,10 @@ impl MotionPort for CellMotion {
 
     fn ack_faults(&mut self) -> Result<(), PortError> {
         let now = self.client.robot_time_ns();
-        self.stop.ack_faults(now).map(|_| ()).map_err(PortError::new)
+        self.stop
+            .ack_faults(now)
+            .map(|_| ())
+            .map_err(PortError::new)
     }
 }
 
@@ -120,10 +125,12 @@ impl CellGripper {
             tracing::debug!(target: "supervisor::pg70", "{r:?}");
             match r {
                 Reply::PosReached { position_mm } => {
-                    self.ends.push_back(JawsEnd::Reached(f64::from(position_mm) * 1e-3));
+                    self.ends
+                        .push_back(JawsEnd::Reached(f64::from(position_mm) * 1e-3));
                 }
                 Reply::MoveBlocked { position_mm } => {
-                    self.ends.push_back(JawsEnd::Blocked(f64::from(position_mm) * 1e-3));
+                    self.ends
+                        .push_back(JawsEnd::Blocked(f64::from(position_mm) * 1e-3));
                 }
                 Reply::Error { code } => {
                     return Err(PortError(format!(
@@ -144,7 +151,10 @@ impl GripperPort for CellGripper {
     }
 
     fn move_to(&mut self, opening_m: f64) -> Result<(), PortError> {
-        self.drv.move_to(opening_m, None, None).map(|_| ()).map_err(PortError::new)
+        self.drv
+            .move_to(opening_m, None, None)
+            .map(|_| ())
+            .map_err(PortError::new)
     }
 
     fn grip(&mut self, force_n: f64) -> Result<(), PortError> {
@@ -177,7 +187,12 @@ impl GripperPort for CellGripper {
 
     fn discard_ends(&mut self) -> Result<(), PortError> {
         let _ = self.drv.take_events();
-        while !self.drv.poll(Duration::ZERO).map_err(PortError::new)?.is_empty() {}
+        while !self
+            .drv
+            .poll(Duration::ZERO)
+            .map_err(PortError::new)?
+            .is_empty()
+        {}
         self.ends.clear();
         Ok(())
     }
@@ -212,11 +227,21 @@ fn failure(e: PlannerError) -> PlannerFailure {
 }
 
 impl PlannerPort for CellPlanner {
-    fn request_grasp(&mut self, frame: u64, frame2: Option<u64>, method: u32, now_ns: u64) -> Result<(), PortError> {
+    fn request_grasp(
+        &mut self,
+        frame: u64,
+        frame2: Option<u64>,
+        method: u32,
+        now_ns: u64,
+    ) -> Result<(), PortError> {
         let req = GraspRequest {
             frame_seq: frame,
             frame2_seq: frame2.unwrap_or(0),
-            flags: if frame2.is_some() { GRASP_FLAG_TWO_FRAMES } else { 0 },
+            flags: if frame2.is_some() {
+                GRASP_FLAG_TWO_FRAMES
+            } else {
+                0
+            },
             method,
             ..GraspRequest::default()
         };
@@ -319,9 +344,21 @@ impl CellEvents {
 }
 
 impl EventSink for CellEvents {
-    fn emit(&mut self, kind: u32, object: Option<usize>, robot_time_ns: u64, body: serde_json::Value) {
+    fn emit(
+        &mut self,
+        kind: u32,
+        object: Option<usize>,
+        robot_time_ns: u64,
+        body: serde_json::Value,
+    ) {
         self.seq += 1;
-        let e = SupervisorEvent::new(kind, self.seq, robot_time_ns, object.map_or(-1, |i| i as i32), &body);
+        let e = SupervisorEvent::new(
+            kind,
+            self.seq,
+            robot_time_ns,
+            object.map_or(-1, |i| i as i32),
+            &body,
+        );
         tracing::debug!(target: "supervisor::events", kind = e.kind_name(), "{}", e.json_text());
         if let Err(err) = self.publisher.send_copy(e) {
             tracing::warn!("unable to publish a supervisor event since {err:?}");

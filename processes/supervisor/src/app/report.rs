@@ -198,10 +198,11 @@ impl RunReport {
             left_on_tray: r.left_on_tray,
             servo_rejections: r.servo_rejections,
             speed_overrides: r.speed_overrides,
-            stop_reason: r
-                .picking_end
-                .as_ref()
-                .map_or_else(|| "not started".to_string(), ToString::to_string),
+            stop_reason: match (&r.picking_end, &r.end) {
+                (Some(p), _) => p.to_string(),
+                (None, super::machine::RunEnd::Faulted(f)) => format!("faulted while picking: {f}"),
+                (None, _) => "picking did not start".to_string(),
+            },
             run_end: r.end.clone(),
             failures,
             objects: r.rows.clone(),

@@ -138,7 +138,10 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
     let ipc = opts.ipc.config().context("unable to set up iceoryx2")?;
     let cleaned = cleanup_stale_nodes(&ipc).context("unable to clean up stale iceoryx2 nodes")?;
     if cleaned.removed > 0 {
-        tracing::info!("removed {} stale iceoryx2 node(s) of dead peers", cleaned.removed);
+        tracing::info!(
+            "removed {} stale iceoryx2 node(s) of dead peers",
+            cleaned.removed
+        );
     }
     let node = create_node(&ipc, "supervisor").context("unable to create the supervisor's node")?;
     let ledger_path = opts
@@ -154,7 +157,10 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
             .replay()
             .last
             .as_ref()
-            .map_or(String::new(), |r| format!(", last record: {}", r.describe()))
+            .map_or(String::new(), |r| format!(
+                ", last record: {}",
+                r.describe()
+            ))
     );
     let mut motion = CellMotion::new(
         MotionClient::open(&node, MotionClientOptions::from_config(&cfg, "supervisor"))?,
@@ -186,7 +192,11 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
     let first = motion
         .client
         .wait_until(opts.attach_timeout, |_| true)
-        .map_err(|e| anyhow!(Unavailable(format!("unable to attach to robot/state since {e} (is fri-servo running on this prefix?)"))))?;
+        .map_err(|e| {
+            anyhow!(Unavailable(format!(
+                "unable to attach to robot/state since {e} (is fri-servo running on this prefix?)"
+            )))
+        })?;
     tracing::info!(
         "attached: robot time {:.3} s, servo mode {}, faults {:#x}",
         first.robot_time_ns as f64 * 1e-9,
@@ -219,7 +229,20 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         let working = machine.wants_ticks();
         if working {
             match motion.client.tick(Duration::from_millis(5)) {
-                Ok(t) if t.fresh => last_fresh = Instant::now(),
+                Ok(t) if t.fresh => {
+                    last_fresh = Instant::now();
+                    tracing::trace!(
+                        target: "supervisor::ticks",
+                        "t {:.3} active {} result {} id {} valid_until {:.3} traj {:.3}/{:.3}",
+                        t.state.robot_time_ns as f64 * 1e-9,
+                        t.state.active_id,
+                        t.state.result,
+                        t.state.result_id,
+                        t.state.valid_until_robot_time_ns as f64 * 1e-9,
+                        t.state.traj_time_s,
+                        t.state.traj_duration_s
+                    );
+                }
                 Ok(_) => {}
                 Err(e) => tracing::warn!("robot/state: {e}"),
             }
@@ -240,9 +263,16 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         };
         if !started {
             // Run mode: start once the servo commands the robot.
-            let commanding = io.motion.state().is_some_and(|s| s.servo_mode == servo_mode::COMMAND);
+            let commanding = io
+                .motion
+                .state()
+                .is_some_and(|s| s.servo_mode == servo_mode::COMMAND);
             if commanding {
-                if let Err(e) = machine.command(shared_types::supervisor::OperatorCommandKind::Start, 0, &mut io) {
+                if let Err(e) = machine.command(
+                    shared_types::supervisor::OperatorCommandKind::Start,
+                    0,
+                    &mut io,
+                ) {
                     return Err(anyhow!("unable to start the run since {e}"));
                 }
                 started = true;
@@ -267,8 +297,12 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 Some(kind) => {
                     tracing::info!("command {} from {:?}", kind.name(), c.origin_text());
                     match machine.command(kind, c.arg, &mut io) {
-                        Ok(what) => CommandReply::new(c.request_id, true, machine.state().code(), &what),
-                        Err(why) => CommandReply::new(c.request_id, false, machine.state().code(), &why),
+                        Ok(what) => {
+                            CommandReply::new(c.request_id, true, machine.state().code(), &what)
+                        }
+                        Err(why) => {
+                            CommandReply::new(c.request_id, false, machine.state().code(), &why)
+                        }
                     }
                 }
                 None => CommandReply::new(
@@ -295,9 +329,12 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         machine.step(&mut io);
         // Reports.
         let record = machine.take_report().or_else(|| {
-            (opts.mode == Mode::Run && started && machine.state() == StateKind::Faulted && machine.at_rest(&io))
-                .then(|| machine.finish_run())
-                .flatten()
+            (opts.mode == Mode::Run
+                && started
+                && machine.state() == StateKind::Faulted
+                && machine.at_rest(&io))
+            .then(|| machine.finish_run())
+            .flatten()
         });
         if let Some(rec) = record {
             let dir = match opts.mode {
@@ -323,8 +360,13 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         // Status: 10 Hz and on change.
         let snap = machine.status();
         let changed = last_status.as_ref().is_none_or(|l| {
-            l.state != snap.state || l.paused != snap.paused || l.object != snap.object || l.failed != snap.failed
-                || l.placed != snap.placed || l.handed_over != snap.handed_over || l.grasped != snap.grasped
+            l.state != snap.state
+                || l.paused != snap.paused
+                || l.object != snap.object
+                || l.failed != snap.failed
+                || l.placed != snap.placed
+                || l.handed_over != snap.handed_over
+                || l.grasped != snap.grasped
                 || l.ledger_records != snap.ledger_records
         });
         if changed || last_status_at.elapsed() >= STATUS_PERIOD {
@@ -333,10 +375,12 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
             notify(Lifecycle::Status(&snap.phase_text()));
         }
         if signal_taken && machine.at_rest(&io) {
-            if opts.mode == Mode::Run && end.report.is_none()
+            if opts.mode == Mode::Run
+                && end.report.is_none()
                 && let Some(rec) = machine.finish_run()
             {
-                let json = write_report(&opts.out, &cfg, opts, &rec, wall0.elapsed().as_secs_f64())?;
+                let json =
+                    write_report(&opts.out, &cfg, opts, &rec, wall0.elapsed().as_secs_f64())?;
                 end.last_run = Some(rec.end.clone());
                 end.report = Some(json);
             }

@@ -338,10 +338,9 @@ impl SequenceGeometry {
         // A via point a few millimetres from the pre-approach point (travel height at the
         // pre-approach height) would leave a sliver of a segment that no blend can take at speed:
         // the path goes straight to the pre-approach point instead.
-        if wps
-            .last()
-            .is_some_and(|w| (w.pose.translation.vector - pre.translation.vector).norm() < MIN_VIA_GAP_M)
-        {
+        if wps.last().is_some_and(|w| {
+            (w.pose.translation.vector - pre.translation.vector).norm() < MIN_VIA_GAP_M
+        }) {
             wps.pop();
             labels.pop();
         }

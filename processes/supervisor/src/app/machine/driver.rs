@@ -267,6 +267,7 @@ impl Machine {
                         | Failure::NoContact
                         | Failure::NotPlannable
                         | Failure::Dropped
+                        | Failure::LiftBlocked
                 )
             {
                 self.failed_at
@@ -493,7 +494,11 @@ impl Machine {
     pub fn wants_ticks(&self) -> bool {
         !matches!(
             self.state,
-            StateKind::Idle | StateKind::Done | StateKind::Faulted | StateKind::WaitCleared | StateKind::Paused
+            StateKind::Idle
+                | StateKind::Done
+                | StateKind::Faulted
+                | StateKind::WaitCleared
+                | StateKind::Paused
         )
     }
 

@@ -45,6 +45,7 @@
 //! | | | | jaws closed | failure `MISSED` → `recover` → `look` |
 //! | `transfer` | lift, across, down over the slot; jaws watched (move) | plan + slack | moved | `place_descent` |
 //! | | | | jaws closed on the way | hold; failure `DROPPED` → `recover` → `look` |
+//! | | | | contact while lifting (the object pivoted or snagged) | failure `LIFT_BLOCKED` → `recover`: open the jaws, up, to start → `look` |
 //! | `place_descent` | slow descent onto the tray floor (move) | plan + slack | contact | `release` |
 //! | | | | no contact | `faulted(no contact over the slot)` (the object is still held) |
 //! | `release` | open 2 mm (jaws) | `jaws_s` | opened | ledger `placed` → `retreat`; returned by the handover: next tray object |
@@ -61,7 +62,8 @@
 //! | `handover_wait` | wait for the person's pull (pull) | `handover_s` | pull along the tool axis | `let_go` |
 //! | | | | timeout | failure `NOT_TAKEN` → `transfer` back to its slot → `place_descent` → `release` |
 //! | `let_go` | open wide (jaws) | `jaws_s` | opened | ledger `removed` → next tray object, or `to_start` |
-//! | `recover` | the planned recovery move: to the start pose, straight up, or back off (move) | plan + slack | moved | as decided by the failure |
+//! | `recover` | open the jaws first if asked (jaws), then the planned recovery move: to the start pose, straight up, or back off (move) | plan + slack | jaws opened | `recover` (its move) |
+//! | | | | moved | as decided by the failure |
 //! | `wait_cleared` | — (operator) | — | `confirm-cleared` | ledger `removed` (cleared) for each → `done` |
 //! | `done` | write the report (operator) | — | `start` / `unpack` | `reference_gripper` / unpacking |
 //! | any moving state | | | servo rejects, aborts, lease expires; unexpected contact; move stuck | `faulted(reason)` |
@@ -278,6 +280,7 @@ pub enum Failure {
     Stopped,
     NotPlannable,
     LedgerError,
+    LiftBlocked,
 }
 
 impl Failure {
@@ -305,6 +308,7 @@ impl Failure {
             Self::Stopped => o::STOPPED,
             Self::NotPlannable => o::NOT_PLANNABLE,
             Self::LedgerError => o::LEDGER_ERROR,
+            Self::LiftBlocked => o::LIFT_BLOCKED,
         }
     }
 
@@ -615,6 +619,8 @@ pub struct Machine {
     unpack_requested: bool,
     recover_move: RecoverMove,
     recover_then: StateKind,
+    /// Open the jaws to this before the recovery move (let go of what they hold).
+    recover_open_m: Option<f64>,
     in_hand: Option<Carry>,
     in_contact: bool,
     failed_at: Vec<[f64; 2]>,
@@ -688,6 +694,7 @@ impl Machine {
             unpack_requested: false,
             recover_move: RecoverMove::ToStart,
             recover_then: StateKind::Look,
+            recover_open_m: None,
             in_hand: None,
             in_contact: false,
             failed_at: Vec::new(),

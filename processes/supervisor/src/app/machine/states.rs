@@ -417,6 +417,12 @@ impl Machine {
                 }
             }
             StateKind::Recover => {
+                if let Some(o) = self.recover_open_m.take() {
+                    return match self.jaws_to(o, io) {
+                        Ok(()) => Entry::Wait(Activity::Jaws, Some(t.jaws_s)),
+                        Err(f) => self.gripper_fault(f),
+                    };
+                }
                 let from = self.tcp_now(io);
                 let goal = match self.recover_move {
                     RecoverMove::ToStart => {
@@ -608,6 +614,32 @@ impl Machine {
             Outcome::Contact { z_m, force_n } if state == StateKind::UnpackApproach => {
                 // Something taller than the ledger says lies over the slot: as landing high.
                 return self.on_unpack_contact(*z_m, *force_n, io);
+            }
+            Outcome::Contact { z_m, force_n }
+                if state == StateKind::Transfer
+                    && self.phase == RunPhase::Picking
+                    && self.lifting(io) =>
+            {
+                let (z, f) = (*z_m, *force_n);
+                self.fail(
+                    Failure::LiftBlocked,
+                    format!("the lift met {f:.1} N at z {z:.3} m: the object pivoted in the jaws or snagged"),
+                    io,
+                );
+                self.in_hand = None;
+                if self
+                    .journal(io, |l| l.removed(0, Removal::Dropped))
+                    .is_none()
+                {
+                    return StateKind::Stopping;
+                }
+                let open = self
+                    .attempt
+                    .as_ref()
+                    .map_or(self.task.opening_max_m, |a| a.opening_m);
+                self.recover_open_m = Some(open);
+                self.look = Look::default();
+                return self.recover(RecoverMove::ToStart, StateKind::Look);
             }
             Outcome::Contact { z_m, force_n } if !self.is_descent(state) => {
                 let (z, f) = (*z_m, *force_n);
@@ -824,6 +856,7 @@ impl Machine {
                 }
                 self.next_unpack_state()
             }
+            (StateKind::Recover, Outcome::Jaws(_)) => StateKind::Recover,
             (StateKind::Recover, Outcome::Moved) => {
                 self.in_contact = false;
                 self.recover_then
@@ -841,6 +874,12 @@ impl Machine {
                 )
             }
         }
+    }
+
+    /// Whether the arm is still within its lift-off distance of the table (a transfer's start).
+    fn lifting(&self, io: &Io<'_>) -> bool {
+        let z = self.tcp_now(io).translation.z;
+        z < self.task.geo.table.translation.z + self.task.geo.lift_off_m()
     }
 
     fn is_move_state(&self, s: StateKind) -> bool {

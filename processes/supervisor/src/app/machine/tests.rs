@@ -80,6 +80,8 @@ struct World {
     obstacle: Option<([f64; 2], f64, f64)>,
     /// Surfaces are this much lower than the cell model says (a descent finds nothing).
     surface_drop_m: f64,
+    /// A lift below this height meets resistance (the object pivots and presses on the table).
+    snag_below_m: Option<f64>,
     // jaws
     opening: f64,
     referenced: bool,
@@ -95,10 +97,20 @@ struct World {
     // planner
     script: PlannerScript,
     grasp_pending: Option<u64>,
+    second_pending: bool,
     place_pending: Option<u64>,
     next_slot: usize,
     plans: usize,
     camera_silent: bool,
+    /// Answer the next this many placement requests with "fits nowhere".
+    tray_full_next: usize,
+    place_silent: bool,
+    /// Answer the second frame of a look with "no grasp".
+    second_frame_fails: bool,
+    /// The arm stops following its trajectory (a servo that hangs mid-motion).
+    stall: bool,
+    /// The next guarded cycle meets a contact (a hand in the way).
+    contact_now: bool,
     // person
     pull_after_s: Option<f64>,
     at_handover_since: Option<u64>,
@@ -136,6 +148,7 @@ impl World {
             expire_at_s: None,
             obstacle: None,
             surface_drop_m: 0.0,
+            snag_below_m: None,
             opening: 0.0,
             referenced: true,
             jaw_target: None,
@@ -148,10 +161,16 @@ impl World {
             objects,
             script: PlannerScript::Normal,
             grasp_pending: None,
+            second_pending: false,
             place_pending: None,
             next_slot: 0,
             plans: 0,
             camera_silent: false,
+            tray_full_next: 0,
+            place_silent: false,
+            second_frame_fails: false,
+            stall: false,
+            contact_now: false,
             pull_after_s: Some(1.0),
             at_handover_since: None,
             events: Vec::new(),
@@ -236,6 +255,9 @@ impl World {
             }
             return;
         }
+        if self.stall {
+            return;
+        }
         tr.t += PERIOD_NS as f64 * 1e-9;
         let dur = tr.knots.last().map_or(0.0, |k| k.t_s);
         let s = shared_types::trajectory::sample(&tr.knots, true, tr.t.min(dur), &mut tr.hint);
@@ -247,7 +269,13 @@ impl World {
         self.progress = MotionProgress::Running { t_s: t };
         let tcp = self.tcp().translation.vector;
         // The guard sees force only when the jaws press into a surface (moving down onto it).
-        if guard && tcp.z < z_before && tcp.z <= self.surface_z(tcp.x, tcp.y) {
+        let snagged = self.held.is_some()
+            && tcp.z > z_before
+            && self
+                .snag_below_m
+                .is_some_and(|h| tcp.z < self.surface_z(tcp.x, tcp.y) + h);
+        let pressed = tcp.z < z_before && tcp.z <= self.surface_z(tcp.x, tcp.y);
+        if guard && (snagged || pressed || std::mem::take(&mut self.contact_now)) {
             self.traj = None;
             self.state.result = motion_result::GUARD_TRIGGERED;
             self.state.qd_cmd_radps = [0.0; 7];
@@ -409,6 +437,12 @@ impl World {
             request_id: id,
             ..PlaceResponse::default()
         };
+        if self.tray_full_next > 0 {
+            self.tray_full_next -= 1;
+            p.status = PlaceStatus::TrayFull as u32;
+            p.set_reason("fits nowhere");
+            return p;
+        }
         if self.script == PlannerScript::TrayFull {
             p.status = PlaceStatus::TrayFull as u32;
             p.set_reason("fits nowhere");
@@ -524,6 +558,9 @@ impl MotionPort for FakeMotion {
 impl GripperPort for FakeJaws {
     fn reference(&mut self) -> Result<(), PortError> {
         let mut w = self.0.borrow_mut();
+        if w.jaws_silent {
+            return Ok(());
+        }
         w.referenced = true;
         let end = w.now_ns + 250 * PERIOD_NS;
         w.jaw_target = Some((0.0, end, false));
@@ -592,7 +629,12 @@ impl PlannerPort for FakePlanner {
             }
             _ => {
                 w.grasp_pending = None;
-                Some(Ok(w.plan(id)))
+                let mut r = w.plan(id);
+                if w.second_pending && w.second_frame_fails {
+                    r.status = GraspStatus::NoGrasp as u32;
+                    r.set_reason("the two frames disagree");
+                }
+                Some(Ok(r))
             }
         }
     }
@@ -603,7 +645,7 @@ impl PlannerPort for FakePlanner {
     fn poll_place(&mut self, _now: u64) -> Option<Result<PlaceResponse, PlannerFailure>> {
         let mut w = self.0.borrow_mut();
         let id = w.place_pending.take()?;
-        if w.script == PlannerScript::Silent {
+        if w.script == PlannerScript::Silent || w.place_silent {
             w.place_pending = Some(id);
             return None;
         }
@@ -922,6 +964,29 @@ fn an_object_lost_in_transport_stops_the_transfer_and_is_reported_dropped() {
         None,
         "the jaws are known to be empty"
     );
+}
+
+#[test]
+fn a_lift_that_meets_resistance_lets_go_and_looks_again() {
+    let mut r = Rig::new("snag", vec![block(0.0, 0.0), block(0.08, 0.06)]);
+    r.w.borrow_mut().snag_below_m = Some(0.005);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until(60.0, |m| m.counts().failed
+        [Failure::LiftBlocked.code() as usize]
+        == 1));
+    r.w.borrow_mut().snag_below_m = None;
+    assert_eq!(r.settle(300.0), StateKind::Done);
+    assert!(
+        r.visited
+            .windows(2)
+            .any(|w| w == [StateKind::Transfer, StateKind::Recover])
+    );
+    // Let go on the table (the jaws are known empty), then the other block; the failed grasp
+    // is not tried again at the same place.
+    let ops = r.ledger_ops();
+    assert_eq!(&ops[..3], ["picking", "in_hand", "removed"]);
+    assert_eq!(r.m.counts().placed, 1);
+    assert!(matches!(r.w.borrow().objects[0].at, Where::Table(_)));
 }
 
 #[test]
@@ -1405,4 +1470,195 @@ fn status_and_report_carry_failures_by_outcome() {
     let report = crate::app::report::RunReport::new("test", "improved", &rec, 1.0);
     assert_eq!(report.failures.get("NO_CONTACT"), Some(&1));
     assert_eq!(report.attempts, 1);
+}
+
+#[test]
+fn a_reference_run_that_never_ends_faults_the_gripper() {
+    let mut r = Rig::new("refsilent", vec![]);
+    {
+        let mut w = r.w.borrow_mut();
+        w.referenced = false;
+        w.jaws_silent = true;
+    }
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(30.0), StateKind::Faulted);
+    assert!(matches!(r.m.fault(), Some(FaultReason::Gripper(_))));
+}
+
+#[test]
+fn a_failed_two_frame_plan_falls_back_to_the_first_frames() {
+    let mut r = Rig::with("second", vec![block(0.0, 0.0)], settings(true));
+    r.w.borrow_mut().second_frame_fails = true;
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(200.0), StateKind::Done);
+    assert_eq!(r.m.counts().handed_over, 1);
+    assert_eq!(r.failed(Failure::NoGrasp), 0);
+}
+
+#[test]
+fn a_stereo_shift_that_cannot_be_planned_plans_with_one_frame() {
+    let mut r = Rig::with("stereo", vec![block(0.0, 0.0)], settings(true));
+    r.m.task.stereo_shift_m = Vector3::new(3.0, 0.0, 0.0);
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(200.0), StateKind::Done);
+    assert_eq!(r.m.counts().handed_over, 1);
+    assert_eq!(r.w.borrow().plans, 2, "one plan per look, no second frame");
+}
+
+#[test]
+fn an_object_that_fits_nowhere_is_skipped_for_the_next() {
+    let mut r = Rig::new("skip", vec![block(0.0, 0.0), block(0.08, 0.06)]);
+    r.w.borrow_mut().tray_full_next = 1;
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(300.0), StateKind::Done);
+    // The first fitted nowhere in the first look and stayed; the second was placed; the next
+    // look offered the first again and it fitted then.
+    assert_eq!(r.m.counts().placed, 2);
+}
+
+#[test]
+fn in_stop_mode_an_object_that_fits_nowhere_ends_picking() {
+    let mut r = Rig::with(
+        "stopmode",
+        vec![block(0.0, 0.0), block(0.08, 0.06)],
+        Settings {
+            skip_unfit: false,
+            ..settings(false)
+        },
+    );
+    r.w.borrow_mut().tray_full_next = 1;
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(60.0), StateKind::Done);
+    assert_eq!(r.m.picking_end(), Some(&PickingEnd::TrayFull(1)));
+    assert_eq!(r.m.counts().placed, 0);
+}
+
+#[test]
+fn a_silent_placement_planner_times_out_and_the_look_starts_again() {
+    let mut r = Rig::new("placesilent", vec![block(0.0, 0.0)]);
+    r.w.borrow_mut().place_silent = true;
+    r.cmd(K::Start).unwrap();
+    assert!(r.until(60.0, |m| m.counts().failed
+        [Failure::PlannerTimeout.code() as usize]
+        == 1));
+    assert!(
+        r.visited
+            .ends_with(&[StateKind::PlanPlace, StateKind::Look])
+            || r.m.state() == StateKind::Look
+    );
+    r.w.borrow_mut().place_silent = false;
+    assert_eq!(r.settle(200.0), StateKind::Done);
+    assert_eq!(r.m.counts().handed_over, 1);
+}
+
+#[test]
+fn contact_on_the_way_over_the_object_is_landing_high() {
+    let mut r = Rig::new("approachcontact", vec![block(0.0, 0.0)]);
+    {
+        let mut w = r.w.borrow_mut();
+        let c = w.table * Point3::new(0.0, 0.0, 0.0);
+        // Taller than the guarded segment's start: the approach itself meets it.
+        w.obstacle = Some(([c.x, c.y], 0.05, 0.12));
+    }
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(120.0), StateKind::Done);
+    assert_eq!(r.failed(Failure::LandedHigh), 1);
+    assert!(
+        r.visited
+            .windows(2)
+            .any(|w| w == [StateKind::Approach, StateKind::Recover])
+    );
+}
+
+#[test]
+fn a_place_descent_without_contact_faults_with_the_object_held() {
+    let mut r = Rig::new("placenocontact", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::PlaceDescent, 60.0));
+    r.w.borrow_mut().surface_drop_m = 0.2;
+    assert_eq!(r.settle(30.0), StateKind::Faulted);
+    assert!(matches!(r.m.fault(), Some(FaultReason::Task(d)) if d.contains("still held")));
+}
+
+#[test]
+fn an_empty_tray_slot_is_a_failed_regrasp_without_contact() {
+    let mut r = Rig::new("unpacknocontact", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::UnpackApproach, 120.0));
+    r.w.borrow_mut().surface_drop_m = 0.1;
+    assert_eq!(r.settle(120.0), StateKind::WaitCleared);
+    assert_eq!(r.failed(Failure::RegraspFailed), 1);
+}
+
+#[test]
+fn an_object_lost_on_the_way_to_the_handover_leaves_the_ledger() {
+    let mut r = Rig::new("handoverdrop", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::ToHandover, 120.0));
+    r.w.borrow_mut().drop_after_s = Some(0.0);
+    assert_eq!(r.settle(120.0), StateKind::Done);
+    assert_eq!(r.failed(Failure::Dropped), 1);
+    assert!(
+        r.m.ledger().entries().is_empty(),
+        "it is not on the tray any more"
+    );
+    assert_eq!(r.ledger_ops().last().map(String::as_str), Some("removed"));
+}
+
+#[test]
+fn a_move_that_never_ends_stops_and_faults() {
+    let mut r = Rig::new("stall", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::Transfer, 60.0));
+    r.w.borrow_mut().stall = true;
+    let holds = r.w.borrow().holds;
+    assert_eq!(r.settle(60.0), StateKind::Faulted);
+    assert!(matches!(r.m.fault(), Some(FaultReason::Servo(d)) if d.contains("did not end")));
+    assert!(r.w.borrow().holds > holds, "held before faulting");
+}
+
+#[test]
+fn unexpected_contact_in_a_free_move_faults() {
+    let mut r = Rig::new("freecontact", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::ToHandover, 120.0));
+    {
+        // The servo's contact stop on a free move (modelled as a guard on this one): a hand in
+        // the way of the handover.
+        let mut w = r.w.borrow_mut();
+        let tr = w.traj.as_mut().expect("the handover move runs");
+        tr.guard = true;
+        w.contact_now = true;
+    }
+    assert_eq!(r.settle(30.0), StateKind::Faulted);
+    assert!(
+        matches!(r.m.fault(), Some(FaultReason::UnexpectedContact(d)) if d.contains("to_handover")),
+        "{:?}",
+        r.m.fault()
+    );
+}
+
+#[test]
+fn unpack_from_done_hands_over_what_stayed_on_the_tray() {
+    let mut r = Rig::with(
+        "unpackdone",
+        vec![block(0.0, 0.0)],
+        Settings {
+            wait_for_clearing: false,
+            ..settings(false)
+        },
+    );
+    r.w.borrow_mut().pull_after_s = None;
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(200.0), StateKind::Done);
+    assert_eq!(
+        r.m.ledger().entries().len(),
+        1,
+        "not taken: back on the tray"
+    );
+    r.w.borrow_mut().pull_after_s = Some(0.5);
+    r.cmd(K::Unpack).unwrap();
+    assert_eq!(r.settle(200.0), StateKind::Done);
+    assert!(r.m.ledger().entries().is_empty());
+    assert_eq!(r.m.counts().handed_over, 1);
 }
