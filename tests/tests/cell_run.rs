@@ -1,7 +1,8 @@
-//! `supervisor run` end to end: the whole simulated cell (robot-sim in lockstep with a scenario,
-//! fri-servo, camera-grabber, planner serve, the PG70 on the simulator's PTY) as child processes
-//! on a unique prefix. One black block: looked at, grasped, packed, unpacked and handed to the
-//! scripted person; the report, the ledger journal and the pictures are written.
+//! `tidyarm-sim run` end to end: the simulated cell (robot-sim in lockstep with a scenario,
+//! fri-servo, camera-grabber and planner serve with their units' arguments, the PG70 on the
+//! simulator's PTY) and `supervisor run` attached to it, each a separate process on a unique
+//! prefix. One black block: looked at, grasped, packed, unpacked and handed to the scripted
+//! person; the report, the ledger journal and the pictures are written.
 
 use std::process::Command;
 use tidyarm_tests::{bin, config_path, repo_root, temp_path, unique_prefix};
@@ -13,10 +14,11 @@ fn one_block_is_picked_packed_unpacked_and_handed_over() {
         ("robot-sim", "robot-sim"),
         ("camera-grabber", "camera-grabber"),
         ("planner", "planner"),
+        ("supervisor", "supervisor"),
     ] {
         let _ = bin(pkg, name);
     }
-    let exe = bin("supervisor", "supervisor");
+    let exe = bin("tidyarm-harness", "tidyarm-sim");
     let prefix = unique_prefix("cell_run");
     let out = temp_path(&format!("{prefix}run"));
     let o = Command::new(exe)
@@ -28,9 +30,9 @@ fn one_block_is_picked_packed_unpacked_and_handed_over() {
         .arg(&out)
         .args(["--prefix", &prefix, "--max-objects", "1"])
         .output()
-        .expect("run supervisor run");
+        .expect("run tidyarm-sim run");
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "supervisor run failed:\n{stderr}");
+    assert!(o.status.success(), "tidyarm-sim run failed:\n{stderr}");
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(r["placed"], 1, "{stderr}");
@@ -48,7 +50,16 @@ fn one_block_is_picked_packed_unpacked_and_handed_over() {
         .lines()
         .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["op"].to_string())
         .collect();
-    assert_eq!(ops, ["\"placed\"", "\"removed\""]);
+    assert_eq!(
+        ops,
+        [
+            "\"picking\"",
+            "\"in_hand\"",
+            "\"placed\"",
+            "\"in_hand\"",
+            "\"removed\""
+        ]
+    );
     // The simulator agrees: the person took the block.
     let sim_log = std::fs::read_to_string(out.join("robot-sim.log")).unwrap();
     assert!(
