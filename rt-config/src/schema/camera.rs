@@ -1,5 +1,9 @@
 //! `[camera]`: the wrist camera as the planners know it (calibrated), and in `[sim.camera]` the
-//! simulator's true one (so calibration error can be simulated).
+//! simulator's true one (so calibration error can be simulated). `[camera] source` says where
+//! camera-grabber takes its frames from.
+
+use std::fmt;
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
@@ -10,6 +14,11 @@ use crate::validate::Checker;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
+    /// Where camera-grabber takes frames from: `v4l2:/dev/videoN` | `files:GLOB` | `sim` (see
+    /// [`CameraSource`]); absent = [`CameraSource::DEFAULT`]. Only in `[camera]`, not in
+    /// `[sim.camera]`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<String>,
     /// Image width in pixels.
     pub width: u32,
     /// Image height in pixels.
@@ -73,6 +82,7 @@ impl Default for SensorConfig {
 impl Default for CameraConfig {
     fn default() -> Self {
         Self {
+            source: None,
             width: 640,
             height: 480,
             fx: 530.0,
@@ -87,7 +97,25 @@ impl Default for CameraConfig {
 }
 
 impl CameraConfig {
+    /// The parsed `source` (the default when absent). Validation has checked it, so on a loaded
+    /// configuration this fails only for a value set after loading.
+    pub fn source(&self) -> Result<CameraSource, CameraSourceError> {
+        CameraSource::parse(self.source.as_deref().unwrap_or(CameraSource::DEFAULT))
+    }
+
     pub(crate) fn validate(&self, c: &mut Checker<'_>) {
+        if let Some(s) = &self.source
+            && let Err(e) = CameraSource::parse(s)
+        {
+            c.fail(
+                "source",
+                format!(
+                    "{s:?} is not a camera source ({}); allowed: {}",
+                    e.reason,
+                    CameraSource::ALLOWED
+                ),
+            );
+        }
         c.range_int("width", self.width as i64, 16, 8192);
         c.range_int("height", self.height as i64, 16, 8192);
         c.range_open_low("fx", self.fx, 0.0, 1e5);
@@ -110,6 +138,129 @@ impl CameraConfig {
             s.vignetting_corner_loss,
             0.0,
             0.95,
+        );
+    }
+}
+
+/// Where camera-grabber takes its frames from (`[camera] source`, or its `--source` override).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CameraSource {
+    /// A V4L2/UVC device through OpenCV.
+    V4l2 { device: PathBuf },
+    /// Image files matching a glob (`*`, `?` in the file name).
+    Files { pattern: String },
+    /// The simulator's rendered frames (`sim/frame`).
+    Sim,
+}
+
+/// A camera source that does not parse.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unable to parse camera source {spec:?} since {reason}; allowed: {allowed}", allowed = CameraSource::ALLOWED)]
+pub struct CameraSourceError {
+    /// The text given.
+    pub spec: String,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl CameraSource {
+    /// A real cell's wrist camera, when `[camera] source` is absent.
+    pub const DEFAULT: &'static str = "v4l2:/dev/video0";
+    /// The accepted forms, for messages.
+    pub const ALLOWED: &'static str = "v4l2:/dev/videoN | files:GLOB | sim";
+
+    /// Parses `v4l2:/dev/videoN`, `files:GLOB` or `sim`.
+    pub fn parse(s: &str) -> Result<Self, CameraSourceError> {
+        let err = |reason: &str| CameraSourceError {
+            spec: s.into(),
+            reason: reason.into(),
+        };
+        if s == "sim" {
+            Ok(CameraSource::Sim)
+        } else if let Some(d) = s.strip_prefix("v4l2:") {
+            if d.is_empty() {
+                return Err(err("the device path is empty"));
+            }
+            Ok(CameraSource::V4l2 { device: d.into() })
+        } else if let Some(g) = s.strip_prefix("files:") {
+            if g.is_empty() {
+                return Err(err("the glob is empty"));
+            }
+            Ok(CameraSource::Files { pattern: g.into() })
+        } else {
+            Err(err("the kind is unknown"))
+        }
+    }
+
+    /// The text form (`v4l2:/dev/video0`, `files:…`, `sim`).
+    pub fn describe(&self) -> String {
+        self.to_string()
+    }
+}
+
+impl fmt::Display for CameraSource {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CameraSource::V4l2 { device } => write!(f, "v4l2:{}", device.display()),
+            CameraSource::Files { pattern } => write!(f, "files:{pattern}"),
+            CameraSource::Sim => f.write_str("sim"),
+        }
+    }
+}
+
+impl std::str::FromStr for CameraSource {
+    type Err = CameraSourceError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::parse(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::Config;
+
+    use super::*;
+
+    #[test]
+    fn sources_parse_and_print_back() {
+        for s in ["sim", "v4l2:/dev/video3", "files:/tmp/f-*.png"] {
+            assert_eq!(CameraSource::parse(s).unwrap().to_string(), s);
+        }
+        let e = CameraSource::parse("usb:0").unwrap_err().to_string();
+        assert!(e.contains("usb:0") && e.contains("files:GLOB"), "{e}");
+        assert!(CameraSource::parse("v4l2:").is_err());
+        assert_eq!(
+            CameraConfig::default().source().unwrap(),
+            CameraSource::V4l2 {
+                device: "/dev/video0".into()
+            }
+        );
+    }
+
+    #[test]
+    fn a_bad_source_names_the_key_and_the_allowed_forms() {
+        let msg = Config::from_toml_str("[camera]\nsource = \"usb:0\"\n", "cell.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            msg.contains("cell.toml") && msg.contains("camera.source"),
+            "{msg}"
+        );
+        assert!(
+            msg.contains("\"usb:0\"") && msg.contains(CameraSource::ALLOWED),
+            "{msg}"
+        );
+        let msg = Config::from_toml_str("[sim.camera]\nsource = \"sim\"\n", "cell.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(msg.contains("sim.camera.source"), "{msg}");
+        let cfg =
+            Config::from_toml_str("[camera]\nsource = \"files:/x/*.png\"\n", "c.toml").unwrap();
+        assert_eq!(
+            cfg.camera.source().unwrap(),
+            CameraSource::Files {
+                pattern: "/x/*.png".into()
+            }
         );
     }
 }

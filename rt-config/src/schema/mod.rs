@@ -15,7 +15,7 @@ mod servo;
 mod sim;
 mod supervisor;
 
-pub use camera::{CameraConfig, SensorConfig};
+pub use camera::{CameraConfig, CameraSource, CameraSourceError, SensorConfig};
 pub use cell::{CellConfig, TableConfig, TrayConfig};
 pub use common::Pose;
 pub use fri::{FriConfig, KrlConvention};

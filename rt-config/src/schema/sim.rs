@@ -83,6 +83,12 @@ impl Default for SimConfig {
 impl SimConfig {
     pub(crate) fn validate(&self, c: &mut Checker<'_>) {
         self.camera.validate(&mut c.nested("camera"));
+        if self.camera.source.is_some() {
+            c.nested("camera").fail(
+                "source",
+                "the simulator renders its frames; camera-grabber's source belongs in [camera]",
+            );
+        }
         c.range("camera_rate_hz", self.camera_rate_hz, 0.1, 120.0);
         c.range(
             "camera_moving_rate_hz",
