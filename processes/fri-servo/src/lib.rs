@@ -6,6 +6,7 @@ pub mod alloc_count;
 pub mod core;
 pub mod hist;
 pub mod krl;
+pub mod notify;
 pub mod peer;
 pub mod runtime;
 pub mod spsc;

@@ -10,6 +10,8 @@
 //! * `fri-servo-state` — SCHED_OTHER: takes the newest `RobotState` from the triple buffer, adds
 //!   the commanded TCP position (shared kinematics) and percentile statistics, publishes
 //!   `robot/state`.
+//! * `fri-servo-watchdog`, `fri-servo-notify` — SCHED_OTHER: systemd notifications from the RT
+//!   thread's loop counter and published state ([`crate::notify`]).
 //! * main — set-up, signal wait, orderly shutdown, statistics.
 
 use crate::alloc_count;
@@ -75,6 +77,8 @@ pub struct ServoOptions {
     pub stop: Arc<AtomicBool>,
     /// Called with the bound port once the servo is ready (in-process use).
     pub on_ready: Option<std::sync::mpsc::Sender<u16>>,
+    /// systemd notifications and the RT-stall test hook.
+    pub lifecycle: crate::notify::ServoLifecycle,
 }
 
 /// Statistics written at exit (`--stats-out`), the contract with `scripts/latency-test`.
@@ -168,7 +172,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         rt_config::RtPolicy::Warn => "warn",
     };
     for f in checks.enforce(rt.policy).map_err(|e| anyhow!(e))? {
-        eprintln!("fri-servo: warning (policy warn): {f}");
+        tracing::warn!("policy warn: {f}");
     }
     // 4. lock memory before any port exists
     let mlock = realtime::lock_memory();
@@ -179,16 +183,18 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                 mlock.detail
             ));
         }
-        eprintln!("fri-servo: warning (policy warn): {}", mlock.detail);
+        tracing::warn!("policy warn: {}", mlock.detail);
     }
     // iceoryx2: stale resources of crashed peers first
     let ipc_cfg = opts.ipc.config().context("unable to set up iceoryx2")?;
     let cleanup =
         cleanup_stale_nodes(&ipc_cfg).context("unable to clean up stale iceoryx2 nodes")?;
     if cleanup.removed > 0 || cleanup.failed > 0 {
-        eprintln!(
-            "fri-servo: removed {} stale iceoryx2 node(s) of dead peers ({} failed, {} alive)",
-            cleanup.removed, cleanup.failed, cleanup.alive
+        tracing::info!(
+            "removed {} stale iceoryx2 node(s) of dead peers ({} failed, {} alive)",
+            cleanup.removed,
+            cleanup.failed,
+            cleanup.alive
         );
     }
     set_log_level(LogLevel::Error);
@@ -348,11 +354,19 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
             cfg.fri.controller_addr
         )
     })?;
-    let sock = UdpSocket::bind(("0.0.0.0", opts.fri_port)).with_context(|| {
-        format!(
+    let sock = UdpSocket::bind(("0.0.0.0", opts.fri_port)).map_err(|e| {
+        let in_use = e.kind() == std::io::ErrorKind::AddrInUse;
+        let e = anyhow::Error::new(e).context(format!(
             "unable to bind the FRI UDP port {} (fri.port / --fri-port)",
             opts.fri_port
-        )
+        ));
+        if in_use {
+            e.context(rt_config::lifecycle::Unavailable::new(
+                "the FRI port is held by another process",
+            ))
+        } else {
+            e
+        }
     })?;
     let timeout = Duration::from_secs_f64(period_s * cfg.servo.recv_timeout_periods);
     sock.set_read_timeout(Some(timeout))
@@ -366,10 +380,26 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
     if let Some(tx) = &opts.on_ready {
         let _ = tx.send(port);
     }
-    eprintln!(
-        "fri-servo: ready on UDP {port}, controller {controller}, prefix {:?}, {:?} via KRL {:?}",
-        opts.ipc.prefix, cfg.servo.control_mode, cfg.fri.krl_convention
+    tracing::info!(
+        "ready on UDP {port}, controller {controller}, prefix {:?}, {:?} via KRL {:?}",
+        opts.ipc.prefix,
+        cfg.servo.control_mode,
+        cfg.fri.krl_convention
     );
+    let live = crate::notify::RtLiveness::new(opts.lifecycle.stall_rt_after_cycles);
+    let _lifecycle = {
+        let extra_stop = opts.stop.clone();
+        crate::notify::start(
+            &opts.lifecycle,
+            &live,
+            crate::notify::Endpoint {
+                port,
+                controller,
+                period_s,
+            },
+            move || STOP.load(Ordering::Relaxed) || extra_stop.load(Ordering::Relaxed),
+        )?
+    };
 
     // 6. the RT thread
     let alloc_active = alloc_count::counter_active();
@@ -390,13 +420,13 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         if !failures.is_empty() {
             // (still before the loop: logging is fine here)
             if rt_cfg.policy == rt_config::RtPolicy::Enforce {
-                eprintln!(
-                    "fri-servo: refusing to command the robot since the RT thread set-up failed (policy enforce): {}; mirroring only",
+                tracing::error!(
+                    "refusing to command the robot since the RT thread set-up failed (policy enforce): {}; mirroring only",
                     failures.join("; ")
                 );
                 params.request_command_mode = false;
             } else {
-                eprintln!("fri-servo: warning (policy warn): {}", failures.join("; "));
+                tracing::warn!("policy warn: {}", failures.join("; "));
             }
         }
         let mut core = ServoCore::new(params);
@@ -412,6 +442,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         let f0 = alloc_count::tracked_frees();
         alloc_count::track_current_thread(true);
         loop {
+            live.tick(|| STOP.load(Ordering::Relaxed) || extra_stop.load(Ordering::Relaxed));
             if (STOP.load(Ordering::Relaxed) || extra_stop.load(Ordering::Relaxed))
                 && stop_since.is_none()
             {
@@ -490,6 +521,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                 )));
             }
             state_w.write(core.state());
+            live.publish(core.state());
         }
         alloc_count::track_current_thread(false);
         let allocs = alloc_count::tracked_allocations() - a0;

@@ -46,6 +46,7 @@ fn rt_thread_allocates_nothing_while_a_peer_is_killed_and_restarted() {
         print_port: false,
         stop: stop.clone(),
         on_ready: Some(tx),
+        lifecycle: Default::default(),
     };
     let servo = std::thread::spawn(move || runtime::run(opts));
     let port = rx

@@ -107,7 +107,7 @@ fn read_json(path: &Path, packet_size: usize, id: u16, kind: &str) -> Result<ser
     if let Some(k) = obj.remove("kind")
         && k.as_str() != Some(kind)
     {
-        eprintln!("fri-tool: note: ignoring \"kind\": {k} (encoding {kind})");
+        tracing::warn!("ignoring \"kind\": {k} (encoding {kind})");
     }
     let head = obj
         .entry("head")
@@ -167,11 +167,6 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("fri-tool: error: {e:#}");
-            ExitCode::from(1)
-        }
-    }
+    let cli = Cli::parse();
+    rt_config::lifecycle::run_main("fri-tool", || run(cli))
 }

@@ -8,7 +8,7 @@
 //! (`[{"kill_ns": .., "ready_ns": ..}]`, CLOCK_REALTIME).
 //!
 //! `--gate FILE` (JSON `{"max": {"dotted.key": limit, ..}}`) is applied only on a PREEMPT_RT
-//! host; elsewhere the verdicts are reported but do not fail the run.
+//! host (a failed gate exits 3); elsewhere the verdicts are reported but do not fail the run.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -376,7 +376,7 @@ fn run(cli: Cli) -> Result<bool> {
         "gate_passed": !gate_failed,
     });
     println!("{summary}");
-    eprintln!("{}", markdown_summary(&report));
+    tracing::info!("{}", markdown_summary(&report));
     Ok(!gate_failed)
 }
 
@@ -520,17 +520,19 @@ fn markdown(r: &Value) -> String {
     s
 }
 
+/// Exit 0 passed (or no gate), 3 the gate failed (DESIGN.md §9), else as `run_main` maps the error.
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => {
-            eprintln!("latency-report: gate FAILED");
-            ExitCode::from(2)
-        }
-        Err(e) => {
-            eprintln!("latency-report: error: {e:#}");
-            ExitCode::from(1)
-        }
+    let cli = Cli::parse();
+    let mut passed = true;
+    let code = rt_config::lifecycle::run_main("latency-report", || {
+        passed = run(cli)?;
+        Ok(())
+    });
+    if passed {
+        code
+    } else {
+        tracing::error!("latency-report: gate FAILED");
+        ExitCode::from(rt_config::lifecycle::EXIT_GATE_FAILED)
     }
 }
 
