@@ -345,13 +345,13 @@ pub fn bench_unix(o: &BenchOptions) -> Result<TransportResult> {
 /// Run all four and return the report.
 pub fn run_all(o: &BenchOptions, ipc: &iceoryx2::config::Config) -> Result<Vec<TransportResult>> {
     let mut out = Vec::new();
-    eprintln!("camera-grabber bench: iceoryx2 …");
+    tracing::info!("iceoryx2 …");
     out.push(bench_iceoryx2(o, ipc)?);
-    eprintln!("camera-grabber bench: memcpy …");
+    tracing::info!("memcpy …");
     out.push(bench_memcpy(o));
-    eprintln!("camera-grabber bench: udp loopback …");
+    tracing::info!("udp loopback …");
     out.push(bench_udp(o)?);
-    eprintln!("camera-grabber bench: unix stream …");
+    tracing::info!("unix stream …");
     out.push(bench_unix(o)?);
     Ok(out)
 }

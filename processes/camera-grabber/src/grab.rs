@@ -2,10 +2,11 @@
 //! camera pose at capture.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use iceoryx2::prelude::*;
+use rt_config::lifecycle::{Heartbeat, Notifier, Unavailable};
 use shared_types::frame::{
     FRAME_JOINTS_VALID, FRAME_POSE_VALID, FrameHeader, FramePublisher, MAX_FRAME_BYTES,
     PixelFormat, frame_publisher, frame_subscriber, open_camera_frame, open_sim_frame,
@@ -196,31 +197,69 @@ pub fn open_source(
     }
 }
 
-/// Run until `stop`, the source ends, or `max_frames` frames were published.
+/// The `STATUS=` line: what the grabber serves and how it goes.
+fn status_line(source: &str, st: &GrabStats, health: &crate::source::SourceHealth) -> String {
+    match &health.last_error {
+        Some(e) if health.failures > 0 && st.frames == 0 => {
+            format!("{source} unavailable ({e}); reconnecting")
+        }
+        _ if st.frames == 0 => format!("waiting for the first frame from {source}"),
+        _ => format!(
+            "publishing camera/frame from {source}: {} frames, {} reconnects",
+            st.frames, health.reconnects
+        ),
+    }
+}
+
+/// Run until `stop`, the source ends, or `max_frames` frames were published. `notify` gets
+/// `READY=1` once `camera/frame` and the source are open, a `STATUS=` line about once a second,
+/// `WATCHDOG=1` while this loop iterates and `STOPPING=1` on a stop request.
 pub fn run_grabber(
     node: &Node<ipc::Service>,
     cfg: &rt_config::Config,
     opts: &GrabberOptions,
     stop: &AtomicBool,
+    notify: &Notifier,
 ) -> Result<GrabStats> {
     let svc = open_camera_frame(node).context("unable to open camera/frame")?;
     let publisher = frame_publisher(&svc).context("unable to create the camera/frame publisher")?;
     let mut joints = match JointTracker::new(node) {
         Ok(j) => Some(j),
         Err(e) => {
-            eprintln!("camera-grabber: {e:#}; frames carry no joints");
+            tracing::warn!("{e:#}; frames carry no joints");
             None
         }
     };
-    let mut src = open_source(node, opts).with_context(|| {
-        format!(
-            "unable to start camera-grabber on {}",
-            opts.source.describe()
-        )
+    let source = opts.source.describe();
+    let mut src = open_source(node, opts).map_err(|e| {
+        let what = format!("unable to start camera-grabber on {source}");
+        if e.is_device_missing() {
+            anyhow::Error::new(e).context(Unavailable::new(what))
+        } else {
+            anyhow::Error::new(e).context(what)
+        }
     })?;
+    let beat = Heartbeat::new();
+    let _watchdog = notify
+        .spawn_watchdog(beat.advanced())
+        .context("unable to start the watchdog thread")?;
+    notify.ready();
+    tracing::info!("publishing camera/frame from {source}");
     let mut st = GrabStats::default();
     let mut seq = 0u64;
+    let (mut last_status, mut status_at) = (String::new(), Instant::now());
     while !stop.load(Ordering::Relaxed) {
+        beat.beat();
+        if notify.is_enabled()
+            && (last_status.is_empty() || status_at.elapsed() >= Duration::from_secs(1))
+        {
+            let line = status_line(&source, &st, &src.health());
+            if line != last_status {
+                notify.status(&line);
+                last_status = line;
+            }
+            status_at = Instant::now();
+        }
         if opts.max_frames.is_some_and(|m| st.frames >= m) {
             break;
         }
@@ -235,7 +274,7 @@ pub fn run_grabber(
                     st.frames_with_joints += 1;
                 }
                 if st.frames % 100 == 0 {
-                    eprintln!("camera-grabber: {} frames", st.frames);
+                    tracing::debug!("{} frames", st.frames);
                 }
             }
             Ok(Grab::Idle) => {}
@@ -245,6 +284,9 @@ pub fn run_grabber(
             }
             Err(e) => return Err(e.into()),
         }
+    }
+    if stop.load(Ordering::Relaxed) {
+        notify.stopping();
     }
     let hl = src.health();
     st.reconnects = hl.reconnects;

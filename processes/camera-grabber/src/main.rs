@@ -1,4 +1,6 @@
-//! `camera-grabber`: thin CLI over the library.
+//! `camera-grabber`: thin CLI over the library. `run` takes its source from `[camera] source`
+//! of the config (`--source` overrides it); exit codes as DESIGN.md §9 says (78 a bad config,
+//! 69 the camera device absent).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,6 +11,7 @@ use camera_grabber::bench::{BenchOptions, chart, run_all};
 use camera_grabber::grab::{GrabberOptions, run_grabber};
 use camera_grabber::source::{Backoff, SourceSpec, V4l2Fourcc};
 use clap::{Parser, Subcommand, ValueEnum};
+use rt_config::lifecycle::{self, Notifier};
 use shared_types::frame::PixelFormat;
 use shared_types::ipc::{IpcSetup, cleanup_stale_nodes, create_node};
 
@@ -39,8 +42,9 @@ struct IpcArgs {
     /// iceoryx2 prefix (default $TIDYARM_IPC_PREFIX or tidyarm_).
     #[arg(long)]
     prefix: Option<String>,
-    /// iceoryx2 config file (default config/iceoryx2.toml searched upward).
-    #[arg(long)]
+    /// iceoryx2 config file (default $TIDYARM_ICEORYX2_CONFIG, else config/iceoryx2.toml
+    /// searched upward).
+    #[arg(long, alias = "iceoryx-config")]
     ipc_config: Option<PathBuf>,
 }
 
@@ -50,9 +54,9 @@ enum Command {
     Run {
         #[arg(long, default_value = "config/tidyarm.toml")]
         config: PathBuf,
-        /// v4l2:/dev/videoN | files:GLOB | sim
-        #[arg(long)]
-        source: String,
+        /// v4l2:/dev/videoN | files:GLOB | sim (default: `[camera] source` of the config).
+        #[arg(long, value_parser = SourceSpec::parse)]
+        source: Option<SourceSpec>,
         /// files: start again after the last file.
         #[arg(long = "loop")]
         looping: bool,
@@ -90,7 +94,11 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let r = match cli.cmd {
+    lifecycle::run_main("camera-grabber", || run(cli))
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.cmd {
         Command::Run {
             config,
             source,
@@ -103,8 +111,12 @@ fn main() -> ExitCode {
             ipc,
         } => (|| -> Result<()> {
             let cfg = rt_config::Config::load(&config)?;
+            let source = match source {
+                Some(s) => s,
+                None => cfg.camera.source()?,
+            };
             let opts = GrabberOptions {
-                source: SourceSpec::parse(&source)?,
+                source,
                 looping,
                 rate_hz,
                 format: match format {
@@ -125,7 +137,13 @@ fn main() -> ExitCode {
             let _ = cleanup_stale_nodes(&ipc_cfg);
             let node = create_node(&ipc_cfg, "camera-grabber")?;
             camera_grabber::install_signal_handlers();
-            let st = run_grabber(&node, &cfg, &opts, &camera_grabber::STOP)?;
+            let st = run_grabber(
+                &node,
+                &cfg,
+                &opts,
+                &camera_grabber::STOP,
+                &Notifier::from_env(),
+            )?;
             println!("{}", serde_json::to_string(&st)?);
             Ok(())
         })(),
@@ -157,12 +175,5 @@ fn main() -> ExitCode {
             println!("{}", serde_json::to_string_pretty(&v)?);
             Ok(())
         })(),
-    };
-    match r {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("camera-grabber: error: {e:#}");
-            ExitCode::from(1)
-        }
     }
 }

@@ -9,6 +9,9 @@ use opencv::prelude::*;
 use opencv::{imgcodecs, imgproc, videoio};
 use shared_types::frame::{FrameService, FrameSource, FrameSubscriber, PixelFormat, monotonic_ns};
 
+/// A parsed source (`[camera] source` or `--source`): `v4l2:/dev/videoN` | `files:GLOB` | `sim`.
+pub use rt_config::{CameraSource as SourceSpec, CameraSourceError};
+
 /// A grabbed frame (owned pixels, tightly packed rows).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
@@ -39,10 +42,8 @@ pub enum Grab {
 /// Errors of a source.
 #[derive(Debug, thiserror::Error)]
 pub enum SourceError {
-    #[error(
-        "unable to parse source {spec:?} since {reason}; allowed: v4l2:/dev/videoN | files:GLOB | sim"
-    )]
-    Spec { spec: String, reason: String },
+    #[error(transparent)]
+    Spec(#[from] CameraSourceError),
     #[error(
         "unable to open {spec} since the device {device} does not exist (video devices present: {present})"
     )]
@@ -62,46 +63,12 @@ pub enum SourceError {
 impl SourceError {
     /// Errors where waiting and reopening may help (device unplugged, files removed).
     pub fn is_transient(&self) -> bool {
-        !matches!(self, SourceError::Spec { .. })
+        !matches!(self, SourceError::Spec(_))
     }
-}
 
-/// A parsed `--source`.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SourceSpec {
-    V4l2 { device: PathBuf },
-    Files { pattern: String },
-    Sim,
-}
-
-impl SourceSpec {
-    pub fn parse(s: &str) -> Result<SourceSpec, SourceError> {
-        let err = |reason: &str| SourceError::Spec {
-            spec: s.into(),
-            reason: reason.into(),
-        };
-        if s == "sim" {
-            Ok(SourceSpec::Sim)
-        } else if let Some(d) = s.strip_prefix("v4l2:") {
-            if d.is_empty() {
-                return Err(err("the device path is empty"));
-            }
-            Ok(SourceSpec::V4l2 { device: d.into() })
-        } else if let Some(g) = s.strip_prefix("files:") {
-            if g.is_empty() {
-                return Err(err("the glob is empty"));
-            }
-            Ok(SourceSpec::Files { pattern: g.into() })
-        } else {
-            Err(err("the kind is unknown"))
-        }
-    }
-    pub fn describe(&self) -> String {
-        match self {
-            SourceSpec::V4l2 { device } => format!("v4l2:{}", device.display()),
-            SourceSpec::Files { pattern } => format!("files:{pattern}"),
-            SourceSpec::Sim => "sim".into(),
-        }
+    /// The device is not there at all (exit 69 at start-up, DESIGN.md §9).
+    pub fn is_device_missing(&self) -> bool {
+        matches!(self, SourceError::DeviceMissing { .. })
     }
 }
 
@@ -384,9 +351,7 @@ impl V4l2Source {
         let w = cap.get(videoio::CAP_PROP_FRAME_WIDTH).unwrap_or(0.0);
         let h = cap.get(videoio::CAP_PROP_FRAME_HEIGHT).unwrap_or(0.0);
         if (w as u32, h as u32) != (width, height) {
-            eprintln!(
-                "camera-grabber: {spec} delivers {w}x{h}, not the requested {width}x{height}"
-            );
+            tracing::warn!("{spec} delivers {w}x{h}, not the requested {width}x{height}");
         }
         Ok(V4l2Source {
             spec,
@@ -568,7 +533,7 @@ impl<F: FnMut() -> Result<Box<dyn Capture>, SourceError>> Capture for Reconnecti
             }
             match (self.open)() {
                 Ok(c) => {
-                    eprintln!("camera-grabber: source reconnected");
+                    tracing::info!("source reconnected");
                     self.cur = Some(c);
                     self.reconnects += 1;
                     self.retry_at = None;
@@ -576,7 +541,7 @@ impl<F: FnMut() -> Result<Box<dyn Capture>, SourceError>> Capture for Reconnecti
                 Err(e) => {
                     self.failures += 1;
                     let w = self.backoff.next_wait();
-                    eprintln!("camera-grabber: {e}; retrying in {} ms", w.as_millis());
+                    tracing::warn!("{e}; retrying in {} ms", w.as_millis());
                     self.last_error = Some(e.to_string());
                     self.retry_at = Some(Instant::now() + w);
                     return Ok(Grab::Idle);
@@ -593,7 +558,7 @@ impl<F: FnMut() -> Result<Box<dyn Capture>, SourceError>> Capture for Reconnecti
             Err(e) if e.is_transient() => {
                 self.failures += 1;
                 let w = self.backoff.next_wait();
-                eprintln!("camera-grabber: {e}; reopening in {} ms", w.as_millis());
+                tracing::warn!("{e}; reopening in {} ms", w.as_millis());
                 self.last_error = Some(e.to_string());
                 self.cur = None;
                 self.retry_at = Some(Instant::now() + w);

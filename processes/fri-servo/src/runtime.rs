@@ -355,17 +355,17 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         )
     })?;
     let sock = UdpSocket::bind(("0.0.0.0", opts.fri_port)).map_err(|e| {
-        let in_use = e.kind() == std::io::ErrorKind::AddrInUse;
-        let e = anyhow::Error::new(e).context(format!(
+        let what = format!(
             "unable to bind the FRI UDP port {} (fri.port / --fri-port)",
             opts.fri_port
-        ));
-        if in_use {
-            e.context(rt_config::lifecycle::Unavailable::new(
-                "the FRI port is held by another process",
-            ))
+        );
+        if e.kind() == std::io::ErrorKind::AddrInUse {
+            // exit 69: another process holds the port (a second servo, a stale one)
+            anyhow::Error::new(e).context(rt_config::lifecycle::Unavailable::new(format!(
+                "{what} since another process holds it"
+            )))
         } else {
-            e
+            anyhow::Error::new(e).context(what)
         }
     })?;
     let timeout = Duration::from_secs_f64(period_s * cfg.servo.recv_timeout_periods);
