@@ -97,7 +97,7 @@ pub fn run_main(process_name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> E
         Ok(()) => ExitCode::from(EXIT_OK),
         Err(e) => {
             let code = exit_code_for(&e);
-            tracing::error!(exit_code = code, "{process_name}: {e:#}");
+            tracing::error!(target: "exit", "{process_name} exits with {code}: {e:#}");
             ExitCode::from(code)
         }
     }

@@ -28,15 +28,12 @@ enum Cmd {
     BrInstance(planner::place::cli::BrInstanceArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    rt_config::lifecycle::run_main("planner", run)
+}
+
+fn run() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
     match cli.cmd {
         Cmd::Grasp(a) => planner::grasp::cli::run(&a),
         Cmd::EvalGrasp(a) => planner::eval::run_cli(&a),

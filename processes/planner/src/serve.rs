@@ -1,13 +1,16 @@
 //! `planner serve`: the planner process. Keeps the last frames of `camera/frame` by sequence
 //! number and answers `planner/grasp` requests with the grasp plan of one or two of them (or the
 //! latest); a frame it no longer holds gets a `FrameGone` reply at once. The placement server
-//! (`planner::place::service::run`) runs beside it in a second thread.
+//! (`planner::place::service::run`) runs beside it in a second thread. Under systemd it notifies
+//! `READY=1` once both servers are up, `WATCHDOG=1` while the grasp server's loop iterates, a
+//! `STATUS=` line and `STOPPING=1` on SIGTERM/SIGINT (DESIGN.md §9).
 
 use crate::grasp::plan::{self, Frame, GraspPlan, Method, Params};
 use crate::vision::camera::{Camera, CameraJson};
 use crate::vision::image::{self, RawFormat};
 use anyhow::{Context, Result};
 use opencv::core::Mat;
+use rt_config::lifecycle::{Heartbeat, Notifier};
 use shared_types::frame::{
     FRAME_JOINTS_VALID, FRAME_POSE_VALID, FrameHeader, PixelFormat, frame_subscriber,
     open_camera_frame,
@@ -26,9 +29,9 @@ pub struct ServeArgs {
     /// iceoryx2 prefix (default `$TIDYARM_IPC_PREFIX`, else `tidyarm_`).
     #[arg(long)]
     pub prefix: Option<String>,
-    /// iceoryx2 config file (default `config/iceoryx2.toml`).
-    #[arg(long)]
-    pub iceoryx_config: Option<PathBuf>,
+    /// iceoryx2 config file (default `$TIDYARM_ICEORYX2_CONFIG`, else `config/iceoryx2.toml`).
+    #[arg(long, alias = "iceoryx-config")]
+    pub ipc_config: Option<PathBuf>,
     /// Frames kept by sequence number (≥ 4).
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(4..=64))]
     pub keep: u32,
@@ -278,6 +281,19 @@ pub fn run_grasp_server(
     opts: ServeOptions,
     stop: &AtomicBool,
 ) -> Result<()> {
+    run_grasp_server_with(iceoryx_cfg, cfg, opts, stop, None, || Ok(()))
+}
+
+/// [`run_grasp_server`] that beats `heartbeat` every loop iteration and calls `on_serving` once
+/// its ports are open (the service mode's `READY=1`; its error ends the server).
+pub fn run_grasp_server_with(
+    iceoryx_cfg: &iceoryx2::config::Config,
+    cfg: &rt_config::Config,
+    opts: ServeOptions,
+    stop: &AtomicBool,
+    heartbeat: Option<&Heartbeat>,
+    on_serving: impl FnOnce() -> Result<()>,
+) -> Result<()> {
     opencv::core::set_num_threads(1)?;
     let params = Params::from_config(cfg);
     let node = shared_types::ipc::create_node(iceoryx_cfg, "planner-grasp")?;
@@ -290,7 +306,11 @@ pub fn run_grasp_server(
         .map_err(|e| anyhow::anyhow!("unable to create the planner/grasp server since {e:?}"))?;
     let mut frames: VecDeque<Held> = VecDeque::with_capacity(opts.keep + 1);
     tracing::info!("planner/grasp: serving, keeping {} frames", opts.keep);
+    on_serving()?;
     while !stop.load(Ordering::Relaxed) {
+        if let Some(h) = heartbeat {
+            h.beat();
+        }
         let mut busy = false;
         while let Some(s) = sub
             .receive()
@@ -393,13 +413,37 @@ fn write_overlay(
     crate::vision::overlay::write_png(&dir.join(format!("grasp-{request_id}.png")), &img)
 }
 
-/// Runs `planner serve` (grasp server here, placement server in a second thread) until SIGINT.
+/// Waits (up to 10 s) until `planner/place` has a server, the place thread's start-up, so
+/// `READY=1` means both services answer. False when `stop` came first.
+fn wait_for_place_server(ice: &iceoryx2::config::Config, stop: &AtomicBool) -> Result<bool> {
+    use iceoryx2::service::port_factory::PortFactory as _;
+    let node = shared_types::ipc::create_node(ice, "planner-ready")?;
+    let svc = shared_types::place::open_planner_place(&node)?;
+    let t0 = Instant::now();
+    while svc.dynamic_config().number_of_servers() == 0 && !stop.load(Ordering::Relaxed) {
+        if t0.elapsed() > Duration::from_secs(10) {
+            anyhow::bail!(
+                "unable to start planner serve since planner/place has no server after 10 s"
+            );
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(!stop.load(Ordering::Relaxed))
+}
+
+/// Runs `planner serve` (grasp server here, placement server in a second thread) until
+/// SIGTERM/SIGINT.
 pub fn run(a: &ServeArgs) -> Result<()> {
     let cfg = rt_config::Config::load(&a.config)?;
-    let setup =
-        shared_types::ipc::IpcSetup::from_cli(a.prefix.as_deref(), a.iceoryx_config.clone());
+    let setup = shared_types::ipc::IpcSetup::from_cli(a.prefix.as_deref(), a.ipc_config.clone());
     let ice = setup.config().context("unable to set up iceoryx2")?;
-    let stop: &'static AtomicBool = Box::leak(Box::new(AtomicBool::new(false)));
+    // SIGTERM/SIGINT and a failed place thread both end the servers through this flag
+    let stop: &'static AtomicBool = rt_config::lifecycle::install_stop_signals();
+    let notify = Notifier::from_env();
+    let heartbeat = Heartbeat::new();
+    let _watchdog = notify
+        .spawn_watchdog(heartbeat.advanced())
+        .context("unable to start the watchdog thread")?;
     let opts = ServeOptions {
         keep: a.keep as usize,
         default_method: a.method,
@@ -418,7 +462,20 @@ pub fn run(a: &ServeArgs) -> Result<()> {
                 r
             })
         });
-        let r = run_grasp_server(&ice, &cfg, opts, stop);
+        let (keep, no_place) = (a.keep, a.no_place);
+        let r = run_grasp_server_with(&ice, &cfg, opts, stop, Some(&heartbeat), || {
+            let placing = no_place || wait_for_place_server(&ice, stop)?;
+            if placing {
+                notify.ready();
+                notify.status(&format!(
+                    "serving planner/grasp (keeping {keep} frames of camera/frame){}",
+                    if no_place { "" } else { " and planner/place" }
+                ));
+            }
+            Ok(())
+        });
+        notify.stopping();
+        tracing::info!("planner serve: stopping");
         stop.store(true, Ordering::Relaxed);
         if let Some(h) = place {
             h.join()
