@@ -31,18 +31,22 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.cmd {
+    if let Command::Run(a) = &cli.cmd
+        && let Some(f) = &a.ipc_config
+    {
+        // SAFETY: no other thread exists yet. Every iceoryx2 set-up of the simulator's workers
+        // resolves its config file through this variable.
+        unsafe { std::env::set_var(shared_types::ipc::CONFIG_ENV, f) };
+    }
+    rt_config::lifecycle::run_main("robot-sim", || dispatch(cli))
+}
+
+fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.cmd {
         Command::Run(a) => robot_sim::krc::run(a),
         Command::Render(a) => robot_sim::render::cli::run_render(a),
         Command::RenderBench(a) => robot_sim::render::cli::run_bench(a),
         Command::Judge(a) => robot_sim::judge::cli::run_judge(a),
         Command::Oracle(a) => robot_sim::judge::cli::run_oracle(a),
-    };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("robot-sim: error: {e:#}");
-            ExitCode::from(1)
-        }
     }
 }

@@ -72,6 +72,10 @@ pub struct RunArgs {
     /// iceoryx2 prefix (isolates parallel runs).
     #[arg(long)]
     pub prefix: Option<String>,
+    /// iceoryx2 config file (default `$TIDYARM_ICEORYX2_CONFIG`, else `config/iceoryx2.toml`
+    /// searched upward); the binary exports it as `$TIDYARM_ICEORYX2_CONFIG` for every worker.
+    #[arg(long, alias = "iceoryx-config")]
+    pub ipc_config: Option<PathBuf>,
     /// The servo's FRI port on 127.0.0.1 (default: `fri.port`).
     #[arg(long)]
     pub fri_port: Option<u16>,
