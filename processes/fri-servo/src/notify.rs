@@ -179,6 +179,7 @@ pub fn start(
     let watchdog = n
         .spawn_watchdog(live.loops.advanced())
         .context("unable to start the servo's watchdog thread")?;
+    n.ready();
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let status = if n.is_enabled() {
         let live = live.clone();
@@ -192,7 +193,6 @@ pub fn start(
     } else {
         None
     };
-    n.ready();
     tracing::info!(
         "fri-servo: ready (systemd notifications {}, watchdog {:?})",
         if n.is_enabled() { "on" } else { "off" },
@@ -237,9 +237,7 @@ fn status_loop(
         };
         if stop_requested() && !stopping_sent {
             stopping_sent = true;
-            n.stopping();
-            n.status("stopping: ending the motion smoothly and releasing command mode");
-            tracing::info!("fri-servo: stopping");
+            send_stopping(n);
         }
         if !stopping_sent {
             let line = status_line(&ep, &obs);
@@ -254,6 +252,16 @@ fn status_loop(
             _ => break,
         }
     }
+    // a servo without a KRC stops within one receive timeout, often before the next poll
+    if stop_requested() && !stopping_sent {
+        send_stopping(n);
+    }
+}
+
+fn send_stopping(n: &Notifier) {
+    n.stopping();
+    n.status("stopping: ending the motion smoothly and releasing command mode");
+    tracing::info!("fri-servo: stopping");
 }
 
 #[cfg(test)]
