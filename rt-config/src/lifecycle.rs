@@ -329,8 +329,9 @@ impl Notifier {
     }
 }
 
-/// Keeps the watchdog thread of [`Notifier::spawn_watchdog`] running; dropping it stops the
-/// thread (at once, not after the current half interval).
+/// Keeps the watchdog thread of [`Notifier::spawn_watchdog`] running; dropping it tells the thread
+/// to end (it wakes at once) without waiting for it: a send to a service manager that does not read
+/// its socket blocks, and must not hold up the process's exit.
 #[derive(Debug)]
 pub struct WatchdogGuard {
     stop: Option<mpsc::Sender<()>>,
@@ -347,9 +348,7 @@ impl WatchdogGuard {
 impl Drop for WatchdogGuard {
     fn drop(&mut self) {
         drop(self.stop.take());
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        drop(self.thread.take());
     }
 }
 

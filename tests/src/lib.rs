@@ -8,6 +8,7 @@
 //! let port = servo.wait_json_key("fri_port", std::time::Duration::from_secs(20)).unwrap();
 //! ```
 
+pub mod notify;
 pub mod servo_rig;
 pub mod sim_rig;
 
@@ -107,9 +108,19 @@ pub struct Proc {
 impl Proc {
     /// Spawns `exe args…` with stdout piped (stderr inherited), working directory = repo root.
     pub fn spawn(exe: impl AsRef<Path>, args: &[&str]) -> Result<Self> {
+        Self::spawn_env(exe, args, &[])
+    }
+
+    /// [`Proc::spawn`] with extra environment variables.
+    pub fn spawn_env(
+        exe: impl AsRef<Path>,
+        args: &[&str],
+        env: &[(String, String)],
+    ) -> Result<Self> {
         let exe = exe.as_ref();
         let mut child = Command::new(exe)
             .args(args)
+            .envs(env.iter().map(|(k, v)| (k, v)))
             .current_dir(repo_root())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())

@@ -10,7 +10,7 @@
 
 use std::net::IpAddr;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -144,20 +144,48 @@ struct Observation {
     loop_stalled: bool,
 }
 
-/// Keeps the lifecycle helper threads running; dropping it stops them.
-#[derive(Debug)]
+/// Keeps the lifecycle helper threads running; dropping it tells them to end without waiting (a
+/// send to a service manager that does not read its socket blocks; exit must not wait for it).
+/// It also sends `STOPPING=1` if a stop was requested and the status thread has not said so yet.
 pub struct LifecycleThreads {
     _watchdog: WatchdogGuard,
     stop: Option<mpsc::Sender<()>>,
     status: Option<JoinHandle<()>>,
+    stopping: Arc<Stopping>,
 }
 
 impl Drop for LifecycleThreads {
     fn drop(&mut self) {
+        // a servo without a KRC stops within one receive timeout, often before the next poll
+        self.stopping.announce_if_requested();
         drop(self.stop.take());
-        if let Some(t) = self.status.take() {
-            let _ = t.join();
+        drop(self.status.take());
+    }
+}
+
+/// `STOPPING=1` exactly once, from whichever thread sees the stop request first.
+struct Stopping {
+    notifier: Notifier,
+    requested: Box<dyn Fn() -> bool + Send + Sync>,
+    sent: AtomicBool,
+}
+
+impl Stopping {
+    /// True once `STOPPING=1` was sent (now or before).
+    fn announce_if_requested(&self) -> bool {
+        if self.sent.load(Ordering::Relaxed) {
+            return true;
         }
+        if !(self.requested)() {
+            return false;
+        }
+        if !self.sent.swap(true, Ordering::Relaxed) {
+            self.notifier.stopping();
+            self.notifier
+                .status("stopping: ending the motion smoothly and releasing command mode");
+            tracing::info!("fri-servo: stopping");
+        }
+        true
     }
 }
 
@@ -173,21 +201,27 @@ pub fn start(
     lc: &ServoLifecycle,
     live: &Arc<RtLiveness>,
     ep: Endpoint,
-    stop_requested: impl Fn() -> bool + Send + 'static,
+    stop_requested: impl Fn() -> bool + Send + Sync + 'static,
 ) -> Result<LifecycleThreads> {
     let n = lc.notifier.clone();
     let watchdog = n
         .spawn_watchdog(live.loops.advanced())
         .context("unable to start the servo's watchdog thread")?;
     n.ready();
+    let stopping = Arc::new(Stopping {
+        notifier: n.clone(),
+        requested: Box::new(stop_requested),
+        sent: AtomicBool::new(false),
+    });
     let (stop_tx, stop_rx) = mpsc::channel::<()>();
     let status = if n.is_enabled() {
         let live = live.clone();
         let n = n.clone();
+        let stopping = stopping.clone();
         Some(
             std::thread::Builder::new()
                 .name("fri-servo-notify".into())
-                .spawn(move || status_loop(&n, &live, ep, &stop_requested, &stop_rx))
+                .spawn(move || status_loop(&n, &live, ep, &stopping, &stop_rx))
                 .context("unable to start the servo's notify thread")?,
         )
     } else {
@@ -202,6 +236,7 @@ pub fn start(
         _watchdog: watchdog,
         stop: Some(stop_tx),
         status,
+        stopping,
     })
 }
 
@@ -209,12 +244,11 @@ fn status_loop(
     n: &Notifier,
     live: &RtLiveness,
     ep: Endpoint,
-    stop_requested: &dyn Fn() -> bool,
+    stopping: &Stopping,
     stop_rx: &mpsc::Receiver<()>,
 ) {
     let silent_after = Duration::from_secs_f64((ep.period_s * 5.0).max(0.5));
     let mut last_line = String::new();
-    let mut stopping_sent = false;
     let (mut last_loops, mut loops_moved_at) = (live.loops(), Instant::now());
     let (mut last_cycles, mut cycles_moved_at) = (0u64, Instant::now());
     loop {
@@ -235,11 +269,7 @@ fn status_loop(
             krc_silent: now - cycles_moved_at >= silent_after,
             loop_stalled: now - loops_moved_at >= STALL_AFTER,
         };
-        if stop_requested() && !stopping_sent {
-            stopping_sent = true;
-            send_stopping(n);
-        }
-        if !stopping_sent {
+        if !stopping.announce_if_requested() {
             let line = status_line(&ep, &obs);
             if line != last_line {
                 n.status(&line);
@@ -252,16 +282,6 @@ fn status_loop(
             _ => break,
         }
     }
-    // a servo without a KRC stops within one receive timeout, often before the next poll
-    if stop_requested() && !stopping_sent {
-        send_stopping(n);
-    }
-}
-
-fn send_stopping(n: &Notifier) {
-    n.stopping();
-    n.status("stopping: ending the motion smoothly and releasing command mode");
-    tracing::info!("fri-servo: stopping");
 }
 
 #[cfg(test)]
