@@ -285,3 +285,82 @@ fn lifecycle_a_missing_camera_or_a_held_fri_port_exits_69() {
     assert_eq!(code, Some(69), "{err}");
     assert!(err.contains(&format!("FRI UDP port {port}")), "{err}");
 }
+
+#[test]
+fn lifecycle_install_systemd_writes_the_cells_values_and_identical_exec_lines() {
+    let root = temp_path("lc_install_root");
+    let _ = std::fs::remove_dir_all(&root);
+    let o = std::process::Command::new(tidyarm_tests::repo_root().join("scripts/install-systemd"))
+        .arg("--root")
+        .arg(&root)
+        .arg("--bin-dir")
+        .arg(tidyarm_tests::bin_dir())
+        .args([
+            "--controller",
+            "192.168.0.20",
+            "--cpu",
+            "3",
+            "--policy",
+            "warn",
+        ])
+        .args(["--camera", "v4l2:/dev/video2"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let cfg = rt_config::Config::load(root.join("etc/tidyarm/tidyarm.toml")).unwrap();
+    assert_eq!(cfg.fri.controller_addr, "192.168.0.20");
+    assert_eq!(cfg.realtime.cpu, Some(3));
+    assert_eq!(cfg.realtime.policy, rt_config::RtPolicy::Warn);
+    assert_eq!(
+        cfg.camera.source().unwrap(),
+        rt_config::CameraSource::V4l2 {
+            device: "/dev/video2".into()
+        }
+    );
+    let ice = std::fs::read_to_string(root.join("etc/tidyarm/iceoryx2.toml")).unwrap();
+    assert!(ice.contains("root-path = \"/run/iceoryx2/\""));
+    let units = root.join("etc/systemd/system");
+    for (unit, exec) in [
+        ("tidyarm-fri-servo.service", "fri-servo"),
+        ("tidyarm-camera-grabber.service", "camera-grabber run"),
+        ("tidyarm-planner.service", "planner serve"),
+        ("tidyarm-supervisor.service", "supervisor serve"),
+    ] {
+        let text = std::fs::read_to_string(units.join(unit)).unwrap();
+        let lines: Vec<&str> = text
+            .lines()
+            .filter(|l| l.starts_with("ExecStart="))
+            .collect();
+        // the harness starts the simulated cell with exactly these arguments
+        assert_eq!(
+            lines,
+            [format!(
+                "ExecStart=/usr/lib/tidyarm/{exec} --config /etc/tidyarm/tidyarm.toml --ipc-config /etc/tidyarm/iceoryx2.toml"
+            )],
+            "{unit}"
+        );
+        assert!(
+            text.contains("\nType=notify\n") && text.contains("\nWatchdogSec="),
+            "{unit}"
+        );
+        assert!(text.contains("\nRestartPreventExitStatus=78\n"), "{unit}");
+    }
+    let servo = std::fs::read_to_string(units.join("tidyarm-fri-servo.service")).unwrap();
+    assert!(servo.contains("\nIPAddressAllow=192.168.0.20\n"), "{servo}");
+    let sup = std::fs::read_to_string(units.join("tidyarm-supervisor.service")).unwrap();
+    for peer in [
+        "tidyarm-fri-servo",
+        "tidyarm-camera-grabber",
+        "tidyarm-planner",
+    ] {
+        assert!(
+            sup.lines()
+                .any(|l| l.starts_with("Requires=") && l.contains(peer))
+                && sup
+                    .lines()
+                    .any(|l| l.starts_with("After=") && l.contains(peer)),
+            "{peer}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
