@@ -106,13 +106,10 @@ pub fn run_main(process_name: &str, f: impl FnOnce() -> anyhow::Result<()>) -> E
 /// True when stderr is the journal stream systemd connected (`JOURNAL_STREAM` names its device
 /// and inode, `systemd.exec(5)`): then journald adds the timestamp and reads the priority.
 fn stderr_is_journal() -> bool {
-    let Some(v) = std::env::var_os("JOURNAL_STREAM") else {
-        return false;
-    };
-    let Some((dev, ino)) = v.to_str().and_then(|s| s.split_once(':')) else {
-        return false;
-    };
-    let (Ok(dev), Ok(ino)) = (dev.parse::<u64>(), ino.parse::<u64>()) else {
+    let Some((dev, ino)) = std::env::var("JOURNAL_STREAM")
+        .ok()
+        .and_then(|v| parse_journal_stream(&v))
+    else {
         return false;
     };
     let mut st = std::mem::MaybeUninit::<libc::stat>::uninit();
@@ -124,6 +121,12 @@ fn stderr_is_journal() -> bool {
     // SAFETY: fstat succeeded, so `st` is initialised.
     let st = unsafe { st.assume_init() };
     st.st_dev == dev && st.st_ino == ino
+}
+
+/// `JOURNAL_STREAM=<device>:<inode>` (both decimal).
+fn parse_journal_stream(v: &str) -> Option<(u64, u64)> {
+    let (dev, ino) = v.split_once(':')?;
+    Some((dev.parse().ok()?, ino.parse().ok()?))
 }
 
 /// Journal lines: `<priority>target: message fields`, no colours, no timestamp (journald stamps
@@ -446,6 +449,48 @@ mod tests {
         hb.beat();
         assert!(advanced());
         assert_eq!(hb.count(), 3);
+    }
+
+    #[test]
+    fn journal_lines_carry_the_priority_and_no_timestamp() {
+        use std::sync::Mutex;
+        #[derive(Clone, Default)]
+        struct Buf(Arc<Mutex<Vec<u8>>>);
+        impl std::io::Write for Buf {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let buf = Buf::default();
+        let w = buf.clone();
+        let sub = tracing_subscriber::fmt()
+            .with_writer(move || w.clone())
+            .with_ansi(false)
+            .event_format(JournalFormat)
+            .finish();
+        tracing::subscriber::with_default(sub, || {
+            tracing::warn!(port = 49938, "FRI port held");
+            tracing::error!("bad config");
+            tracing::info!("ready");
+        });
+        let out = String::from_utf8(buf.0.lock().unwrap().clone()).unwrap();
+        let lines: Vec<&str> = out.lines().collect();
+        assert_eq!(lines.len(), 3, "{out}");
+        assert!(
+            lines[0].starts_with("<4>rt_config::lifecycle::tests: FRI port held"),
+            "{out}"
+        );
+        assert!(lines[0].contains("port=49938"), "{out}");
+        assert!(
+            lines[1].starts_with("<3>") && lines[2].starts_with("<6>"),
+            "{out}"
+        );
+        assert_eq!(parse_journal_stream("8:123456"), Some((8, 123456)));
+        assert_eq!(parse_journal_stream("8-123"), None);
     }
 
     #[test]
