@@ -57,17 +57,15 @@ pub const EXIT_CONFIG: u8 = 78;
 /// A device or service the process needs is not there (the camera device, the FRI port already
 /// bound by another process, …). Wrap such failures in it (`.context(Unavailable::new(…))` or
 /// `#[source]`), and [`exit_code_for`] maps them to [`EXIT_UNAVAILABLE`].
+/// The field says what is unavailable, as an "unable to X since Y" sentence.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{what}")]
-pub struct Unavailable {
-    /// What is unavailable, as an "unable to X since Y" sentence or its first half.
-    pub what: String,
-}
+#[error("{0}")]
+pub struct Unavailable(pub String);
 
 impl Unavailable {
     /// An `Unavailable` saying `what`.
     pub fn new(what: impl Into<String>) -> Self {
-        Self { what: what.into() }
+        Self(what.into())
     }
 }
 

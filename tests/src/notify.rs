@@ -156,7 +156,7 @@ pub fn expect_ready_and_watchdog(
 ) -> Result<(Proc, NotifySocket)> {
     let mut sock = NotifySocket::bind()?;
     let mut p = Proc::spawn_env(exe, args, &sock.env(Some(watchdog)))?;
-    let name = p.name.clone();
+    let name = p.name().to_string();
     sock.wait_for(
         &format!("READY=1 from {name}"),
         Duration::from_secs(60),
