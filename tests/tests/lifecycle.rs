@@ -225,12 +225,10 @@ fn lifecycle_every_binary_exits_78_on_a_bad_config() {
             "robot-sim",
             vec!["run", "--config", bad, "--prefix", &prefix],
         ),
-        // (`supervisor run` is being moved onto the state machine; ik-bench loads the same
-        // config through the same main)
         (
             "supervisor",
             "supervisor",
-            vec!["ik-bench", "--config", bad, "--poses", "1"],
+            vec!["serve", "--config", bad, "--prefix", &prefix],
         ),
     ];
     for (package, name, args) in cases {
