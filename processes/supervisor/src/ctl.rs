@@ -5,6 +5,8 @@
 
 use anyhow::{Result, anyhow};
 use shared_types::ipc::{IpcSetup, create_node};
+use shared_types::services::open_robot_state;
+use shared_types::state::{RobotState, fault};
 use shared_types::supervisor::{
     OperatorCommand, OperatorCommandKind, SupervisorStatus, open_supervisor_command,
     open_supervisor_status,
@@ -12,6 +14,16 @@ use shared_types::supervisor::{
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use tidyarm_client::stop::StopClient;
+
+fn newest_state(
+    sub: &iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, RobotState, ()>,
+) -> Option<RobotState> {
+    let mut newest = None;
+    while let Ok(Some(s)) = sub.receive() {
+        newest = Some(*s.payload());
+    }
+    newest
+}
 
 /// What `ctl` does.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -164,10 +176,44 @@ fn command(
     kind: OperatorCommandKind,
 ) -> Result<CtlOutcome> {
     let mut stop_sent = false;
+    let mut stop_confirmed = false;
     if kind == OperatorCommandKind::Stop {
+        // A fresh publisher reaches only the subscribers it has connected to: send until the
+        // servo's subscriber took it (a stop nobody received is no stop).
         let mut stop = StopClient::open(node, "supervisor ctl")?;
-        stop.stop(0)?;
-        stop_sent = true;
+        let states = open_robot_state(node)?;
+        let sub = states
+            .subscriber_builder()
+            .create()
+            .map_err(|e| anyhow!("unable to subscribe robot/state since {e:?}"))?;
+        let before = newest_state(&sub).map_or(0, |s| s.stats.stop_requests);
+        let deadline = Instant::now() + o.timeout.max(Duration::from_secs(1));
+        loop {
+            if stop.stop(0)? > 0 {
+                stop_sent = true;
+                break;
+            }
+            if Instant::now() > deadline {
+                eprintln!(
+                    "supervisor ctl: no servo subscribes robot/stop on prefix {:?}: the Stop reached nobody",
+                    o.ipc.prefix
+                );
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        // The sample lives in this process's shared memory: stay until the servo has taken it
+        // (its robot/state counts it), or a second has passed.
+        let confirm = Instant::now() + Duration::from_secs(1);
+        while stop_sent && Instant::now() < confirm {
+            if newest_state(&sub).is_some_and(|s| {
+                s.stats.stop_requests > before || s.faults & fault::STOP_REQUESTED != 0
+            }) {
+                stop_confirmed = true;
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
     }
     let svc = open_supervisor_command(node)?;
     let client = svc
@@ -201,7 +247,7 @@ fn command(
         if o.json {
             println!(
                 "{}",
-                serde_json::json!({"command": kind.name(), "robot_stop": stop_sent, "accepted": null, "reason": "no supervisor answered"})
+                serde_json::json!({"command": kind.name(), "robot_stop": stop_sent, "robot_stop_confirmed": stop_confirmed, "accepted": null, "reason": "no supervisor answered"})
             );
         } else if stop_sent {
             println!(
@@ -229,6 +275,7 @@ fn command(
             serde_json::json!({
                 "command": kind.name(),
                 "robot_stop": stop_sent,
+                "robot_stop_confirmed": stop_confirmed,
                 "accepted": accepted,
                 "reason": r.reason_text(),
                 "state": shared_types::supervisor::state_name(r.state),

@@ -227,7 +227,20 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         let working = machine.wants_ticks();
         if working {
             match motion.client.tick(Duration::from_millis(5)) {
-                Ok(t) if t.fresh => last_fresh = Instant::now(),
+                Ok(t) if t.fresh => {
+                    last_fresh = Instant::now();
+                    tracing::trace!(
+                        target: "supervisor::ticks",
+                        "t {:.3} active {} result {} id {} valid_until {:.3} traj {:.3}/{:.3}",
+                        t.state.robot_time_ns as f64 * 1e-9,
+                        t.state.active_id,
+                        t.state.result,
+                        t.state.result_id,
+                        t.state.valid_until_robot_time_ns as f64 * 1e-9,
+                        t.state.traj_time_s,
+                        t.state.traj_duration_s
+                    );
+                }
                 Ok(_) => {}
                 Err(e) => tracing::warn!("robot/state: {e}"),
             }

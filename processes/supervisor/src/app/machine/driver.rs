@@ -267,6 +267,7 @@ impl Machine {
                         | Failure::NoContact
                         | Failure::NotPlannable
                         | Failure::Dropped
+                        | Failure::LiftBlocked
                 )
             {
                 self.failed_at
