@@ -9,6 +9,7 @@
 //! let port = servo.wait_json_key("fri_port", std::time::Duration::from_secs(20)).unwrap();
 //! ```
 
+pub mod notify;
 pub mod servo_rig;
 pub mod sim_rig;
 
@@ -103,12 +104,24 @@ pub struct Proc {
 impl Proc {
     /// Spawns `exe args…` with stdout piped (stderr inherited), working directory = repo root.
     pub fn spawn(exe: impl AsRef<Path>, args: &[&str]) -> Result<Self> {
+        Self::spawn_env(exe, args, &[])
+    }
+
+    /// [`Proc::spawn`] with extra environment variables.
+    pub fn spawn_env(
+        exe: impl AsRef<Path>,
+        args: &[&str],
+        env: &[(String, String)],
+    ) -> Result<Self> {
         let exe = exe.as_ref();
         let name = exe
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let spec = ProcSpec::new(name, exe).args(args).cwd(repo_root());
+        let mut spec = ProcSpec::new(name, exe).args(args).cwd(repo_root());
+        for (k, v) in env {
+            spec = spec.env(k, v);
+        }
         Ok(Self {
             child: ManagedChild::spawn(spec)?,
         })

@@ -7,6 +7,7 @@ pub mod core;
 pub mod hist;
 pub mod krl;
 pub mod mailbox;
+pub mod notify;
 pub mod peer;
 pub mod runtime;
 pub mod spsc;

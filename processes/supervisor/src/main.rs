@@ -7,7 +7,7 @@ use shared_types::supervisor::OperatorCommandKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
-use supervisor::app::service::{GraspMethod, Mode, ServiceOptions, Unavailable};
+use supervisor::app::service::{GraspMethod, Mode, ServiceOptions};
 use supervisor::ctl::{CtlAction, CtlOptions, CtlOutcome};
 
 #[derive(Parser)]
@@ -358,26 +358,11 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
-    match run(cli.cmd) {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("supervisor: error: {e:#}");
-            if e.chain()
-                .any(|c| c.downcast_ref::<rt_config::ConfigError>().is_some())
-            {
-                ExitCode::from(78)
-            } else if e.chain().any(|c| c.downcast_ref::<Unavailable>().is_some()) {
-                ExitCode::from(69)
-            } else {
-                ExitCode::from(1)
-            }
-        }
-    }
+    let mut code = None;
+    // logging, the final error and its exit code (78 config, 69 unavailable, 1) as DESIGN §9 says
+    let failed = rt_config::lifecycle::run_main("supervisor", || {
+        code = Some(run(cli.cmd)?);
+        Ok(())
+    });
+    code.unwrap_or(failed)
 }

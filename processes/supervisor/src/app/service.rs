@@ -109,9 +109,7 @@ fn install_signal_handlers() {
 }
 
 /// A needed service or device is not there (exit 69).
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct Unavailable(pub String);
+pub use rt_config::lifecycle::Unavailable;
 
 /// How the service ended.
 #[derive(Debug, Clone, PartialEq)]
