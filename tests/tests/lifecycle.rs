@@ -362,3 +362,55 @@ fn lifecycle_install_systemd_writes_the_cells_values_and_identical_exec_lines() 
     }
     let _ = std::fs::remove_dir_all(&root);
 }
+
+#[test]
+fn lifecycle_supervisor_serve_notifies_ready_pings_status_and_stops_on_sigterm() {
+    for (pkg, name) in [
+        ("fri-servo", "fri-servo"),
+        ("robot-sim", "robot-sim"),
+        ("camera-grabber", "camera-grabber"),
+        ("planner", "planner"),
+    ] {
+        let _ = bin(pkg, name);
+    }
+    let prefix = unique_prefix("lc_supervisor");
+    let out = tidyarm_tests::temp_path(&format!("{prefix}lc"));
+    let cell = tidyarm_harness::cell::SimCell::start(
+        tidyarm_harness::cell::SimCellOptions::new(tidyarm_tests::config_path(), &out)
+            .prefix(prefix.clone()),
+    )
+    .expect("a simulated cell to attach to");
+    let config = cell.config_path().to_string_lossy().into_owned();
+    let ipc = cell.ipc_config().to_string_lossy().into_owned();
+    let reports = out.join("runs").to_string_lossy().into_owned();
+    let (mut sup, mut sock) = expect_ready_and_watchdog(
+        bin("supervisor", "supervisor"),
+        &[
+            "serve",
+            "--config",
+            &config,
+            "--ipc-config",
+            &ipc,
+            "--prefix",
+            &prefix,
+            "--out",
+            &reports,
+        ],
+        WATCHDOG,
+        3,
+    )
+    .unwrap();
+    assert!(
+        sock.lines.iter().any(|l| l.starts_with("STATUS=idle")),
+        "{:?}",
+        sock.lines
+    );
+    assert!(sup.terminate(Duration::from_secs(20)), "exit 0 on SIGTERM");
+    sock.collect(Duration::from_millis(200));
+    assert!(
+        sock.lines.iter().any(|l| l == "STOPPING=1"),
+        "{:?}",
+        sock.lines
+    );
+    drop(cell);
+}

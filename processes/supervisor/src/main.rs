@@ -2,12 +2,13 @@
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use rt_config::lifecycle::{Heartbeat, Notifier};
 use shared_types::ipc::IpcSetup;
 use shared_types::supervisor::OperatorCommandKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
-use supervisor::app::service::{GraspMethod, Mode, ServiceOptions};
+use supervisor::app::service::{GraspMethod, Lifecycle, Mode, ServiceOptions};
 use supervisor::ctl::{CtlAction, CtlOptions, CtlOutcome};
 
 #[derive(Parser)]
@@ -203,11 +204,28 @@ fn service_options(app: AppArgs, out: PathBuf, mode: Mode, label: String) -> Ser
     }
 }
 
+/// Runs the service with systemd's notifications (DESIGN §9): `READY=1` once attached,
+/// `WATCHDOG=1` from a helper thread only while the service loop iterates, `STATUS=` with what
+/// the machine does, `STOPPING=1` on SIGTERM/SIGINT. Without `NOTIFY_SOCKET` they are no-ops.
+fn with_systemd<T>(f: impl FnOnce(&mut dyn FnMut(Lifecycle<'_>)) -> Result<T>) -> Result<T> {
+    let notifier = Notifier::from_env();
+    let heartbeat = Heartbeat::new();
+    let _watchdog = notifier.spawn_watchdog(heartbeat.advanced())?;
+    let r = f(&mut |e| match e {
+        Lifecycle::Ready => notifier.ready(),
+        Lifecycle::Alive => heartbeat.beat(),
+        Lifecycle::Status(s) => notifier.status(s),
+        Lifecycle::Stopping => notifier.stopping(),
+    });
+    notifier.stopping();
+    r
+}
+
 fn run(cmd: Cmd) -> Result<ExitCode> {
     match cmd {
         Cmd::Run { app, out, label } => {
             let opts = service_options(app, out, Mode::Run, label);
-            let end = supervisor::app::service::run(&opts, &mut |_| {})?;
+            let end = with_systemd(|notify| supervisor::app::service::run(&opts, notify))?;
             if let Some(r) = &end.report {
                 println!("{r}");
             }
@@ -221,7 +239,7 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
         }
         Cmd::Serve { app, out } => {
             let opts = service_options(app, out, Mode::Serve, String::new());
-            supervisor::app::service::run(&opts, &mut |_| {})?;
+            with_systemd(|notify| supervisor::app::service::run(&opts, notify))?;
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Ctl {
