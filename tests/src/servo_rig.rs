@@ -160,15 +160,30 @@ impl ServoRig {
         .unwrap_or_else(|| panic!("command {id} never consumed"))
     }
 
-    /// Steps (keeping the client's active motion alive) until motion `t` is over; its terminal
-    /// status, or None after `max_cycles`.
-    pub fn run_until_over(&mut self, t: &MotionTicket, max_cycles: usize) -> Option<MotionStatus> {
-        for i in 0..max_cycles {
-            self.step();
-            if i % 2 == 0 {
-                std::thread::sleep(Duration::from_micros(400));
+    /// One cycle in lockstep with the client: steps the KRC, then waits (up to 2 s of wall time)
+    /// until the client has the state of that cycle, so robot time never runs ahead of what the
+    /// client saw (its keep-alives are computed from it). Returns that state.
+    pub fn step_observed(&mut self) -> Option<RobotState> {
+        let sent = shared_types::clock::monotonic_ns();
+        self.step();
+        let end = std::time::Instant::now() + Duration::from_secs(2);
+        while std::time::Instant::now() < end {
+            if let Some(s) = self.state()
+                && s.wall_time_ns >= sent
+            {
+                return Some(s);
             }
-            self.state();
+            std::thread::sleep(Duration::from_micros(100));
+        }
+        None
+    }
+
+    /// Steps in lockstep with the client ([`step_observed`](Self::step_observed)), keeping its
+    /// active motion alive, until motion `t` is over; its terminal status, or None after
+    /// `max_cycles`.
+    pub fn run_until_over(&mut self, t: &MotionTicket, max_cycles: usize) -> Option<MotionStatus> {
+        for _ in 0..max_cycles {
+            self.step_observed();
             self.motion.keep_alive().expect("keep-alive");
             let st = self.motion.status(t);
             if st.is_terminal() {
@@ -267,9 +282,7 @@ mod tests {
         let forgot = r.now_ns();
         let mut stopping_at = None;
         for _ in 0..1000 {
-            r.step();
-            std::thread::sleep(Duration::from_micros(200));
-            if let Some(s) = r.state()
+            if let Some(s) = r.step_observed()
                 && stopping_at.is_none()
                 && matches!(r.motion.status(&t), MotionStatus::Stopping { .. })
             {

@@ -636,6 +636,17 @@ fn lockstep_cell(
     })
 }
 
+/// The cell sees the client's registration only with its next flag (the first tick's) and runs
+/// freely until then: a few ticks, then drain what it sent meanwhile.
+fn settle(c: &mut MotionClient) {
+    c.wait_until(Duration::from_secs(20), |_| true).unwrap();
+    for _ in 0..3 {
+        c.tick(Duration::from_secs(5)).unwrap();
+    }
+    std::thread::sleep(Duration::from_millis(20));
+    c.poll();
+}
+
 #[test]
 fn lockstep_ticks_advance_robot_time_one_cycle_each_and_hold_it_between() {
     let setup = IpcSetup::unique_for_test("motion_lockstep");
@@ -645,14 +656,8 @@ fn lockstep_ticks_advance_robot_time_one_cycle_each_and_hold_it_between() {
     let mut c = MotionClient::open(&node, opts("client").lockstep(true)).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let cell = lockstep_cell(setup.prefix.clone(), stop.clone());
-    // The cell sees the client's registration only with its next flag (the first tick's) and
-    // runs freely until then: settle, then drain what it sent meanwhile.
-    c.wait_until(Duration::from_secs(20), |_| true).unwrap();
-    for _ in 0..3 {
-        c.tick(Duration::from_secs(5)).unwrap();
-    }
-    std::thread::sleep(Duration::from_millis(20));
-    let mut t = c.poll().unwrap().robot_time_ns;
+    settle(&mut c);
+    let mut t = c.latest().unwrap().robot_time_ns;
     for _ in 0..50 {
         let tick = c.tick(Duration::from_secs(5)).unwrap();
         assert!(tick.fresh);
@@ -692,7 +697,7 @@ fn execute_blocking_runs_a_chain_to_its_end_kept_alive_with_the_short_lease() {
     let mut c = MotionClient::open(&node, opts("client").lockstep(true)).unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let cell = lockstep_cell(setup.prefix.clone(), stop.clone());
-    c.wait_until(Duration::from_secs(20), |_| true).unwrap();
+    settle(&mut c);
     // 1.5 s of motion with a 0.3 s lease: only the keep-alives let it finish.
     let mut seen = Vec::new();
     let end = c
