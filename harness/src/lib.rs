@@ -5,6 +5,8 @@
 //!   and oracle;
 //! * [`mod@bench`] — `tidyarm-sim bench-grasp`: single-threaded planning time, the `planner/grasp`
 //!   round trip and the Python peer of the thesis pipeline;
+//! * [`motion`] — `tidyarm-sim motion-bench` (the thesis's motion sequence, live on a simulated
+//!   cell or as a dry run) and `tidyarm-sim showcase` (the trajectory showcase of `scripts/demo`);
 //! * [`run`] — `tidyarm-sim run`: the supervisor attached to a simulated cell, one run, its
 //!   report;
 //! * [`cell`] — the simulated cell: robot-sim and the production processes, each started with
@@ -13,4 +15,5 @@
 pub mod bench;
 pub mod cell;
 pub mod eval;
+pub mod motion;
 pub mod run;

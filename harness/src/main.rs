@@ -24,6 +24,12 @@ enum Cmd {
     EvalGrasp(tidyarm_harness::eval::EvalArgs),
     /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
     BenchGrasp(tidyarm_harness::bench::BenchArgs),
+    /// Plan and execute the thesis's motion sequence (on a simulated cell through fri-servo, or
+    /// --dry-run) and write report.json, report.md and plots; prints the report JSON.
+    MotionBench(tidyarm_harness::motion::bench::BenchOptions),
+    /// The trajectory showcase of `scripts/demo`: start → above the tray → start on a simulated
+    /// cell through fri-servo; writes report.json, report.md and plots to --out.
+    Showcase(tidyarm_harness::motion::showcase::DemoOptions),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -45,5 +51,15 @@ fn main() -> anyhow::Result<()> {
         }
         Cmd::EvalGrasp(a) => tidyarm_harness::eval::run_cli(&a),
         Cmd::BenchGrasp(a) => tidyarm_harness::bench::run(&a),
+        Cmd::MotionBench(a) => {
+            let r = tidyarm_harness::motion::bench::run_cli(&a)?;
+            println!("{}", serde_json::to_string(&r)?);
+            Ok(())
+        }
+        Cmd::Showcase(a) => {
+            let r = tidyarm_harness::motion::showcase::run(&a)?;
+            println!("{}", serde_json::to_string(&r)?);
+            Ok(())
+        }
     }
 }

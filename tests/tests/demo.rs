@@ -1,26 +1,33 @@
-//! `supervisor demo` (what `scripts/demo` runs): the trajectory showcase on real `fri-servo` and
-//! `robot-sim run --clock lockstep` child processes, and the report folder it writes.
+//! `tidyarm-sim showcase` (the second half of `scripts/demo`): the trajectory showcase on a
+//! simulated cell (robot-sim in lockstep, `fri-servo`, `camera-grabber`, `planner`, each a
+//! separate process), and the report folder it writes.
 
 use std::process::Command;
 use tidyarm_tests::{bin, config_path, temp_path, unique_prefix};
 
 #[test]
 fn demo_moves_to_above_the_tray_and_back_and_writes_its_report() {
-    let _servo = bin("fri-servo", "fri-servo");
-    let _sim = bin("robot-sim", "robot-sim");
-    let exe = bin("supervisor", "supervisor");
+    for (pkg, name) in [
+        ("fri-servo", "fri-servo"),
+        ("robot-sim", "robot-sim"),
+        ("camera-grabber", "camera-grabber"),
+        ("planner", "planner"),
+    ] {
+        let _ = bin(pkg, name);
+    }
+    let exe = bin("tidyarm-harness", "tidyarm-sim");
     let prefix = unique_prefix("demo");
     let out = temp_path(&format!("{prefix}demo"));
     let o = Command::new(exe)
-        .args(["demo", "--config"])
+        .args(["showcase", "--config"])
         .arg(config_path())
         .arg("--out")
         .arg(&out)
         .args(["--prefix", &prefix])
         .output()
-        .expect("run supervisor demo");
+        .expect("run tidyarm-sim showcase");
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success(), "demo failed:\n{stderr}");
+    assert!(o.status.success(), "showcase failed:\n{stderr}");
     let r: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     let moves = r["moves"].as_array().unwrap();

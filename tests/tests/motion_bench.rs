@@ -1,17 +1,24 @@
-//! `supervisor motion-bench` live: real `fri-servo` and `robot-sim run --clock lockstep` child
-//! processes on a unique prefix (issue 6 §3). The short variant runs the first two moves of the
-//! thesis sequence (grasp with its guarded descent onto the table, place); the full sequence is
-//! `supervisor motion-bench --out DIR` (README).
+//! `tidyarm-sim motion-bench` live: a simulated cell (robot-sim in lockstep, `fri-servo`,
+//! `camera-grabber`, `planner`, each a separate process) on a unique prefix, the moves sent
+//! through the motion client (issue 6 §3, issue 12 §1). The short variant runs the first two
+//! moves of the thesis sequence (grasp with its guarded descent onto the table, place); the full
+//! sequence is `tidyarm-sim motion-bench --out DIR` (README).
 
 use std::process::Command;
 use tidyarm_tests::{bin, config_path, temp_path, unique_prefix};
 
 #[test]
-fn live_grasp_and_place_on_robot_sim_through_fri_servo() {
-    // Build (once) and locate the three binaries; the bench finds the other two next to itself.
-    let _servo = bin("fri-servo", "fri-servo");
-    let _sim = bin("robot-sim", "robot-sim");
-    let exe = bin("supervisor", "supervisor");
+fn motion_bench_live_grasp_and_place_on_robot_sim_through_fri_servo() {
+    // Build (once) and locate the binaries; the cell finds its processes next to tidyarm-sim.
+    for (pkg, name) in [
+        ("fri-servo", "fri-servo"),
+        ("robot-sim", "robot-sim"),
+        ("camera-grabber", "camera-grabber"),
+        ("planner", "planner"),
+    ] {
+        let _ = bin(pkg, name);
+    }
+    let exe = bin("tidyarm-harness", "tidyarm-sim");
     let prefix = unique_prefix("motion_bench");
     let out = temp_path(&format!("{prefix}motion-bench"));
     let o = Command::new(exe)
@@ -21,7 +28,7 @@ fn live_grasp_and_place_on_robot_sim_through_fri_servo() {
         .arg(&out)
         .args(["--prefix", &prefix, "--max-moves", "2"])
         .output()
-        .expect("run supervisor motion-bench");
+        .expect("run tidyarm-sim motion-bench");
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "motion-bench failed:\n{stderr}");
     let stdout = String::from_utf8_lossy(&o.stdout);

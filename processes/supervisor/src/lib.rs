@@ -7,5 +7,4 @@
 
 pub mod app;
 pub mod ctl;
-pub mod demo;
 pub mod motion;

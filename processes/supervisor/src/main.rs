@@ -137,43 +137,6 @@ enum Cmd {
         #[command(subcommand)]
         cmd: LedgerCmd,
     },
-    /// Plan and execute the thesis's motion sequence and write report.json, report.md and plots.
-    MotionBench {
-        /// Config file.
-        #[arg(long, default_value = "config/tidyarm.toml")]
-        config: PathBuf,
-        /// Objects to pick, place and unpack (1 or up to 8).
-        #[arg(long, default_value_t = 1)]
-        objects: usize,
-        /// TCP acceleration limit, m/s² (default: limits.tcp_accel_max_mps2).
-        #[arg(long)]
-        tcp_accel: Option<f64>,
-        /// Output directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// Do not start robot-sim and fri-servo: sample the planned trajectories instead.
-        #[arg(long)]
-        dry_run: bool,
-        /// iceoryx2 prefix of the live run (default: unique per process).
-        #[arg(long)]
-        prefix: Option<String>,
-        /// Run only the first N moves (short variant).
-        #[arg(long)]
-        max_moves: Option<usize>,
-    },
-    /// The trajectory showcase of `scripts/demo`: start → above the tray → start on robot-sim
-    /// through fri-servo; writes report.json, report.md and plots to --out.
-    Demo {
-        /// Config file.
-        #[arg(long, default_value = "config/tidyarm.toml")]
-        config: PathBuf,
-        /// Output directory.
-        #[arg(long, default_value = "out/demo")]
-        out: PathBuf,
-        /// iceoryx2 prefix (default: unique per process).
-        #[arg(long)]
-        prefix: Option<String>,
-    },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
         /// Config file (tool transform, limits).
@@ -296,41 +259,6 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     );
                 }
             }
-            Ok(ExitCode::SUCCESS)
-        }
-        Cmd::MotionBench {
-            config,
-            objects,
-            tcp_accel,
-            out,
-            dry_run,
-            prefix,
-            max_moves,
-        } => {
-            let opts = supervisor::motion::bench::BenchOptions {
-                config,
-                objects,
-                tcp_accel_mps2: tcp_accel,
-                out,
-                dry_run,
-                prefix,
-                max_moves,
-            };
-            let report = supervisor::motion::bench::run_cli(&opts)?;
-            println!("{}", serde_json::to_string(&report)?);
-            Ok(ExitCode::SUCCESS)
-        }
-        Cmd::Demo {
-            config,
-            out,
-            prefix,
-        } => {
-            let report = supervisor::demo::run(&supervisor::demo::DemoOptions {
-                config,
-                out,
-                prefix,
-            })?;
-            println!("{}", serde_json::to_string(&report)?);
             Ok(ExitCode::SUCCESS)
         }
         Cmd::IkBench {

@@ -4,8 +4,8 @@
 use nalgebra::Point3;
 use rt_config::Config;
 use std::path::Path;
-use supervisor::motion::bench::planner;
 use supervisor::motion::sequence::down_pose;
+use supervisor::motion::setup::planner;
 
 fn config() -> Config {
     Config::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/tidyarm.toml")).unwrap()

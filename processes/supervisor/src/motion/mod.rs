@@ -2,17 +2,17 @@
 //! global configuration and a continuous arm angle ([`ik`]), a damped-least-squares solver for
 //! comparison ([`dls`]), blended Cartesian paths ([`path`]), time-optimal time parametrisation
 //! ([`timing`]), the cell collision model ([`collision`]), conversion into servo commands
-//! ([`commands`]) and the thesis motion benchmark ([`bench`]).
+//! ([`commands`]), the sequence geometry and guarded approaches ([`sequence`]), the planner and
+//! geometry of a config ([`setup`]), the executor interface ([`execute`]) and the IK benchmark
+//! ([`ikbench`]). The motion benchmark and the trajectory showcase, which need a simulated cell,
+//! are the harness's (`tidyarm-sim motion-bench`, `tidyarm-sim showcase`).
 
-pub mod bench;
 pub mod collision;
 pub mod commands;
 pub mod dls;
 pub mod execute;
 pub mod ik;
 pub mod ikbench;
-pub mod layout;
-pub mod live;
 pub mod path;
 pub mod plan;
 pub mod sequence;

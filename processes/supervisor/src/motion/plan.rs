@@ -582,8 +582,8 @@ pub fn max_joint_velocity_ratio(knots: &[Knot], limits: &TrajectoryLimits, perio
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::motion::bench;
     use crate::motion::sequence::down_pose;
+    use crate::motion::setup;
     use proptest::prelude::*;
     use rt_config::Config;
 
@@ -602,7 +602,7 @@ mod tests {
             accel in 0.15f64..2.0,
         ) {
             let c = cfg();
-            let planner = bench::planner(&c, Some(accel));
+            let planner = setup::planner(&c, Some(accel));
             let arm = *planner.ik.arm();
             let q0 = c.cell.start_q_rad;
             let start_yaw = crate::motion::sequence::jaw_yaw(&arm.fk_tool(&q0));
@@ -672,7 +672,7 @@ mod tests {
     #[test]
     fn unreachable_waypoint_is_an_ik_error_not_a_flip() {
         let c = cfg();
-        let planner = bench::planner(&c, None);
+        let planner = setup::planner(&c, None);
         let q0 = c.cell.start_q_rad;
         let req = MoveRequest {
             name: "far".into(),
@@ -701,7 +701,7 @@ mod tests {
     #[test]
     fn start_in_another_configuration_is_refused() {
         let c = cfg();
-        let planner = bench::planner(&c, None);
+        let planner = setup::planner(&c, None);
         let mut q0 = c.cell.start_q_rad;
         q0[5] = -q0[5];
         let req = MoveRequest {

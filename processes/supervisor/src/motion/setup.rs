@@ -1,15 +1,16 @@
 //! The motion side of a cell from its configuration: the task planner (IK margins, the global
 //! configuration of the start pose, the servo's limits, the cell's collision model), the
 //! sequence geometry (table, tray, start and handover poses, approach heights) and the start
-//! camera's view. One place, used by the application, the benchmarks and the showcase.
+//! camera's view. One place, used by the application and by the harness's benchmarks and
+//! showcase.
 
+use nalgebra::{Isometry3, Point3};
 use rt_config::Config;
 use shared_types::kinematics::Lbr4;
 use shared_types::trajectory::TrajectoryLimits;
 
 use super::collision::CellModel;
 use super::ik::{ArmIk, GlobalConfig, IkMargins};
-use super::layout::StartView;
 use super::plan::{Planner, PlannerSettings};
 use super::sequence::SequenceGeometry;
 
@@ -80,11 +81,46 @@ pub fn geometry(cfg: &Config, arm: &Lbr4) -> SequenceGeometry {
     }
 }
 
+/// The start camera as a pinhole (distortion is covered by the margin).
+#[derive(Debug, Clone, Copy)]
+pub struct StartView {
+    /// Camera pose in the base frame (OpenCV axes: z along the view).
+    pub t_base_camera: Isometry3<f64>,
+    /// Focal lengths and principal point, px.
+    pub fx: f64,
+    /// Focal length y, px.
+    pub fy: f64,
+    /// Principal point x, px.
+    pub cx: f64,
+    /// Principal point y, px.
+    pub cy: f64,
+    /// Image size, px.
+    pub width: f64,
+    /// Image height, px.
+    pub height: f64,
+    /// Every corner of the object must be this far inside the image, px.
+    pub margin_px: f64,
+}
+
+impl StartView {
+    /// Whether a base-frame point projects inside the image with the margin.
+    pub fn sees(&self, p: &Point3<f64>) -> bool {
+        let c = self.t_base_camera.inverse_transform_point(p);
+        if c.z <= 1e-6 {
+            return false;
+        }
+        let u = self.fx * c.x / c.z + self.cx;
+        let v = self.fy * c.y / c.z + self.cy;
+        let m = self.margin_px;
+        u >= m && u <= self.width - m && v >= m && v <= self.height - m
+    }
+}
+
 /// Keeps the benchmark block this far inside the start image (the thesis's grasps degraded at
 /// the image border).
 const LAYOUT_VIEW_MARGIN_PX: f64 = 40.0;
 
-/// The start camera of a config as the layout search sees it.
+/// The start camera of a config as the benchmark's layout search sees it.
 pub fn start_view(cfg: &Config, arm: &Lbr4) -> StartView {
     let c = &cfg.camera;
     StartView {

@@ -1,16 +1,19 @@
-//! `supervisor demo`: the trajectory showcase that `scripts/demo` runs. `robot-sim` (lockstep
-//! clock) and `fri-servo` start as child processes; the arm moves from the start configuration
-//! to above the tray and back along blended, time-optimal paths planned by [`crate::motion`];
-//! the run is recorded from `robot/state` and written as a report folder: `report.json`,
-//! `report.md`, and SVG plots of the TCP speed profile, the tracking error, the joints, the path
-//! seen from above, and the servo's cycle-time histogram.
+//! `tidyarm-sim showcase`: the trajectory showcase that `scripts/demo` runs after the
+//! application. A simulated cell starts (lockstep clock, an empty table, [`CellExecutor`]); the
+//! arm moves from the start configuration to above the tray and back along blended,
+//! time-optimal paths planned by the supervisor's planner; the run is recorded from
+//! `robot/state` and written as a report folder: `report.json`, `report.md`, and SVG plots of
+//! the TCP speed profile, the tracking error, the joints, the path seen from above, and the
+//! servo's cycle-time histogram (from the servo's and robot-sim's statistics files, read once
+//! the cell has stopped).
 //!
 //! Tracking error is measured against the planned trajectory: each measured sample is compared
 //! with the plan at the same time after the move's start, with the start aligned by the integer
-//! number of servo cycles (up to 0.5 s) that minimises the RMS joint error (the servo picks a trajectory up one or two
-//! cycles after it is sent; that lag is reported on its own).
+//! number of servo cycles (up to 0.5 s) that minimises the RMS joint error (the servo picks a
+//! trajectory up one or two cycles after it is sent; that lag is reported on its own).
 
 use anyhow::{Context, Result, bail};
+use clap::Args;
 use nalgebra::{Isometry3, Vector3};
 use plotkit::{Drawing, Histogram, LinePlot, Series};
 use rt_config::Config;
@@ -19,25 +22,29 @@ use serde_json::Value;
 use shared_types::kinematics::{JOINTS, JointVector};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use supervisor::motion::execute::{Executed, Executor, Sample};
+use supervisor::motion::path::Waypoint;
+use supervisor::motion::plan::{MoveRequest, PlannedMove, Planner};
+use supervisor::motion::sequence::{SequenceMove, down_pose, jaw_yaw};
+use supervisor::motion::setup;
 
-use crate::motion::bench::{self, BenchOptions, Executed, Executor, Sample};
-use crate::motion::live::LiveRun;
-use crate::motion::path::Waypoint;
-use crate::motion::plan::{MoveRequest, PlannedMove};
-use crate::motion::sequence::{SequenceMove, down_pose, jaw_yaw};
+use super::live::CellExecutor;
 
 /// The longest delay between sending a move and the arm following it that the tracking
 /// alignment considers.
 const MAX_PICKUP_LAG_S: f64 = 0.5;
 
-/// Options of a showcase run.
-#[derive(Debug, Clone)]
+/// Arguments of `tidyarm-sim showcase` (the options of one showcase run).
+#[derive(Debug, Clone, Args)]
 pub struct DemoOptions {
     /// Config file.
+    #[arg(long, default_value = "config/tidyarm.toml")]
     pub config: PathBuf,
-    /// Report folder.
+    /// Report folder (also the simulated cell's folder: its logs and statistics).
+    #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// iceoryx2 prefix (default: unique per process).
+    /// iceoryx2 prefix of the simulated cell (default: a fresh one).
+    #[arg(long)]
     pub prefix: Option<String>,
 }
 
@@ -237,21 +244,27 @@ fn read_json(path: &Path) -> Value {
 
 /// Runs the showcase and writes the report folder.
 pub fn run(opts: &DemoOptions) -> Result<DemoReport> {
-    let cfg =
-        Config::load(&opts.config).with_context(|| format!("loading {}", opts.config.display()))?;
+    let cfg = Config::load(&opts.config)
+        .with_context(|| format!("unable to load {}", opts.config.display()))?;
     std::fs::create_dir_all(&opts.out)
-        .with_context(|| format!("creating {}", opts.out.display()))?;
-    let planner = bench::planner(&cfg, None);
+        .with_context(|| format!("unable to create {}", opts.out.display()))?;
+    let planner = setup::planner(&cfg, None);
     let (start_psi, _) = planner
         .ik
         .arm_angle(&cfg.cell.start_q_rad)
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     let moves = showcase_moves(&cfg)?;
 
-    let bench_opts = BenchOptions::live(&opts.config, &opts.out, opts.prefix.clone());
-    eprintln!("demo: starting fri-servo and robot-sim (lockstep clock)");
-    let mut live = LiveRun::start(&bench_opts, &cfg)?;
+    tracing::info!("showcase: starting the simulated cell (lockstep clock)");
+    let mut live = CellExecutor::start(
+        "showcase",
+        &opts.config,
+        &opts.out,
+        opts.prefix.clone(),
+        &cfg,
+    )?;
     let result = execute_all(&cfg, &planner, start_psi, &moves, &mut live);
+    // The statistics files are written as the servo and robot-sim exit.
     live.shutdown();
     let (planned, executed) = result?;
 
@@ -288,7 +301,7 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport> {
         .map(|j| (end_q[j] - cfg.cell.start_q_rad[j]).abs())
         .fold(0.0, f64::max);
     let report = DemoReport {
-        mode: live_mode(&live),
+        mode: live.mode().to_string(),
         period_s: cfg.fri.period_s,
         total_s: executed.iter().map(|e| e.duration_s).sum(),
         max_tcp_speed_mps: reports
@@ -315,15 +328,11 @@ pub fn run(opts: &DemoOptions) -> Result<DemoReport> {
     Ok(report)
 }
 
-fn live_mode(live: &LiveRun) -> String {
-    live.mode().to_string()
-}
-
 type PlannedAndExecuted = (Vec<PlannedMove>, Vec<Executed>);
 
 fn execute_all(
     cfg: &Config,
-    planner: &crate::motion::plan::Planner,
+    planner: &Planner,
     start_psi: f64,
     moves: &[SequenceMove],
     exec: &mut dyn Executor,
@@ -339,8 +348,8 @@ fn execute_all(
         let mv = planner
             .plan(&q, &req)
             .with_context(|| format!("planning move {}", req.name))?;
-        eprintln!(
-            "demo: move {}/{} {:<20} planned {:.2} s, {:.3} m, max TCP {:.3} m/s",
+        tracing::info!(
+            "showcase: move {}/{} {:<20} planned {:.2} s, {:.3} m, max TCP {:.3} m/s",
             k + 1,
             moves.len(),
             mv.name,
@@ -351,8 +360,8 @@ fn execute_all(
         let ex = exec
             .execute(&mv, m, t0)
             .with_context(|| format!("executing move {}", mv.name))?;
-        eprintln!(
-            "demo: move {}/{} done in {:.2} s of robot time",
+        tracing::info!(
+            "showcase: move {}/{} done in {:.2} s of robot time",
             k + 1,
             moves.len(),
             ex.duration_s
@@ -576,14 +585,13 @@ mod tests {
     use super::*;
 
     fn cfg() -> Config {
-        Config::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/tidyarm.toml"))
-            .unwrap()
+        Config::load(Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tidyarm.toml")).unwrap()
     }
 
     #[test]
     fn showcase_moves_plan_within_limits_and_return_to_start() {
         let cfg = cfg();
-        let planner = bench::planner(&cfg, None);
+        let planner = setup::planner(&cfg, None);
         let (psi, _) = planner.ik.arm_angle(&cfg.cell.start_q_rad).unwrap();
         let moves = showcase_moves(&cfg).unwrap();
         assert_eq!(moves.len(), 2);

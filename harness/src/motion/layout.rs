@@ -12,7 +12,10 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 use std::f64::consts::PI;
 
-use super::sequence::{BenchObject, SequenceGeometry};
+use supervisor::motion::sequence::{SequenceGeometry, jaw_yaw};
+use supervisor::motion::setup::StartView;
+
+use super::sequence::{BenchObject, grasp_pose, place_pose};
 
 /// The thesis's minimum station distances (Table 4.1 net displacements), m.
 pub const MIN_START_OBJECT_M: f64 = 0.35;
@@ -20,41 +23,6 @@ pub const MIN_START_OBJECT_M: f64 = 0.35;
 pub const MIN_OBJECT_TRAY_M: f64 = 0.70;
 /// Tray slot → start.
 pub const MIN_TRAY_START_M: f64 = 0.45;
-
-/// The start camera as a pinhole (distortion is covered by the margin).
-#[derive(Debug, Clone, Copy)]
-pub struct StartView {
-    /// Camera pose in the base frame (OpenCV axes: z along the view).
-    pub t_base_camera: Isometry3<f64>,
-    /// Focal lengths and principal point, px.
-    pub fx: f64,
-    /// Focal length y, px.
-    pub fy: f64,
-    /// Principal point x, px.
-    pub cx: f64,
-    /// Principal point y, px.
-    pub cy: f64,
-    /// Image size, px.
-    pub width: f64,
-    /// Image height, px.
-    pub height: f64,
-    /// Every corner of the object must be this far inside the image, px.
-    pub margin_px: f64,
-}
-
-impl StartView {
-    /// Whether a base-frame point projects inside the image with the margin.
-    pub fn sees(&self, p: &Point3<f64>) -> bool {
-        let c = self.t_base_camera.inverse_transform_point(p);
-        if c.z <= 1e-6 {
-            return false;
-        }
-        let u = self.fx * c.x / c.z + self.cx;
-        let v = self.fy * c.y / c.z + self.cy;
-        let m = self.margin_px;
-        u >= m && u <= self.width - m && v >= m && v <= self.height - m
-    }
-}
 
 /// The chosen layout and its distances.
 #[derive(Debug, Clone, Copy)]
@@ -96,7 +64,7 @@ pub fn one_object_layout(
 ) -> Option<Layout> {
     const STEP_M: f64 = 0.01;
     let [l, w, _] = size_m;
-    let ref_yaw = super::sequence::jaw_yaw(&geo.start);
+    let ref_yaw = jaw_yaw(&geo.start);
     let start = geo.start;
     let grid = |lo: f64, hi: f64| {
         let n = ((hi - lo) / STEP_M).floor().max(0.0) as usize;
@@ -156,14 +124,14 @@ pub fn one_object_layout(
     };
     let mut scored = Vec::new();
     for &pick in &picks {
-        let g = geo.grasp_pose(&object(pick, slots[0]), ref_yaw);
+        let g = grasp_pose(geo, &object(pick, slots[0]), ref_yaw);
         let start_object = (g.translation.vector - start.translation.vector).norm();
         if start_object < MIN_START_OBJECT_M + slack_m {
             continue;
         }
         for &slot in &slots {
             let o = object(pick, slot);
-            let p = geo.place_pose(&o, ref_yaw);
+            let p = place_pose(geo, &o, ref_yaw);
             let object_tray = (p.translation.vector - g.translation.vector).norm();
             let tray_start = (start.translation.vector - p.translation.vector).norm();
             if object_tray < MIN_OBJECT_TRAY_M + slack_m || tray_start < MIN_TRAY_START_M + slack_m

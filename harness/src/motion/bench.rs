@@ -1,21 +1,27 @@
-//! `supervisor motion-bench`: plans the thesis's motion sequence, executes it (on `robot-sim`
-//! through `fri-servo`, or — `--dry-run` — by sampling the planned trajectories at the servo
-//! cycle), and writes `report.json`, `report.md` and SVG plots.
+//! `tidyarm-sim motion-bench`: plans the thesis's motion sequence (Table 4.1) over imagined
+//! blocks with the supervisor's planner, executes it — on a simulated cell through `fri-servo`
+//! ([`CellExecutor`]), or with `--dry-run` by sampling the planned trajectories at the servo
+//! cycle ([`DryRun`]) — and writes `report.json`, `report.md` and SVG plots to `--out`.
 
 use anyhow::{Context, Result, bail};
+use clap::Args;
 use nalgebra::{Isometry3, Vector3};
 use rt_config::Config;
 use serde::Serialize;
 use shared_types::kinematics::{JOINTS, Lbr4};
 use shared_types::trajectory::TrajectoryLimits;
 use std::path::{Path, PathBuf};
+use supervisor::motion::execute::{Executed, Executor, GuardStop, Sample};
+use supervisor::motion::ik::{GlobalConfig, IkError};
+use supervisor::motion::plan::{self, PlannedMove, Planner};
+use supervisor::motion::sequence::{SequenceGeometry, SequenceMove, jaw_yaw};
+use supervisor::motion::setup::{geometry, planner, start_view};
 
-pub use super::execute::{Executed, Executor, GuardStop, Sample};
-use super::ik::GlobalConfig;
 use super::layout::{Layout, one_object_layout, raised};
-use super::plan::{PlannedMove, Planner};
-use super::sequence::{BENCH_BLOCK_M, BenchObject, SequenceGeometry, SequenceMove, bench_objects};
-pub use super::setup::{geometry, planner, start_view, trajectory_limits};
+use super::live::CellExecutor;
+use super::sequence::{
+    BENCH_BLOCK_M, BenchObject, bench_objects, grasp_pose, place_pose, sequence,
+};
 
 /// The thesis's one-object total (Table 4.1).
 pub const THESIS_TOTAL_S: f64 = 57.13;
@@ -39,38 +45,30 @@ pub const THESIS_TABLE_4_1: [(u32, &str, f64); 16] = [
     (16, "unpack: to start", 2.63),
 ];
 
-/// Options of one benchmark run.
-#[derive(Debug, Clone)]
+/// Arguments of `tidyarm-sim motion-bench` (the options of one benchmark run).
+#[derive(Debug, Clone, Args)]
 pub struct BenchOptions {
     /// Config file.
+    #[arg(long, default_value = "config/tidyarm.toml")]
     pub config: PathBuf,
-    /// Number of objects (1 or 8).
+    /// Objects to pick, place and unpack (1 or up to 8).
+    #[arg(long, default_value_t = 1)]
     pub objects: usize,
-    /// TCP acceleration override.
+    /// TCP acceleration limit, m/s² (default: limits.tcp_accel_max_mps2).
+    #[arg(long = "tcp-accel")]
     pub tcp_accel_mps2: Option<f64>,
-    /// Output directory.
+    /// Output directory (also the simulated cell's folder: its logs and statistics).
+    #[arg(long)]
     pub out: PathBuf,
-    /// Sample the plan instead of running robot-sim + fri-servo.
+    /// Start no simulated cell: sample the planned trajectories instead.
+    #[arg(long)]
     pub dry_run: bool,
-    /// iceoryx2 prefix for the live run (unique per run).
+    /// iceoryx2 prefix of the simulated cell (default: a fresh one).
+    #[arg(long)]
     pub prefix: Option<String>,
-    /// Run only the first N moves (short variant for tests).
+    /// Run only the first N moves (short variant).
+    #[arg(long)]
     pub max_moves: Option<usize>,
-}
-
-impl BenchOptions {
-    /// A live run of one object with the config's limits (the showcase and the application).
-    pub fn live(config: &Path, out: &Path, prefix: Option<String>) -> Self {
-        BenchOptions {
-            config: config.to_path_buf(),
-            objects: 1,
-            tcp_accel_mps2: None,
-            out: out.to_path_buf(),
-            dry_run: false,
-            prefix,
-            max_moves: None,
-        }
-    }
 }
 
 /// The dry run: samples the planned trajectory at the servo cycle; a guarded move meets its
@@ -99,7 +97,7 @@ impl Executor for DryRun {
         let grid_s: Vec<f64> = mv.grid.iter().map(|g| g.s).collect();
         let t_guard = mv
             .guarded_from_s
-            .map_or(f64::INFINITY, |s| super::plan::interp(&grid_s, &mv.t, s));
+            .map_or(f64::INFINITY, |s| plan::interp(&grid_s, &mv.t, s));
         let mut end_t = dur;
         for k in 0..=n {
             let t = (k as f64 * self.period_s).min(dur);
@@ -244,7 +242,7 @@ pub fn one_object_layout_of(
     geo: &SequenceGeometry,
 ) -> Result<Layout> {
     let view = start_view(cfg, planner.ik.arm());
-    let ref_yaw = super::sequence::jaw_yaw(&geo.start);
+    let ref_yaw = jaw_yaw(&geo.start);
     let reach = |pose: &Isometry3<f64>| {
         planner
             .ik
@@ -254,8 +252,8 @@ pub fn one_object_layout_of(
             .is_some()
     };
     let mut reachable = |o: &BenchObject| {
-        let g = geo.grasp_pose(o, ref_yaw);
-        let p = geo.place_pose(o, ref_yaw);
+        let g = grasp_pose(geo, o, ref_yaw);
+        let p = place_pose(geo, o, ref_yaw);
         [g, p]
             .iter()
             .all(|pose| reach(pose) && reach(&raised(pose, geo.travel_height_m)))
@@ -276,55 +274,25 @@ pub fn one_object_layout_of(
     })
 }
 
-/// The whole move list for `objects` benchmark objects.
-pub fn sequence(geo: &SequenceGeometry, objects: &[BenchObject]) -> Vec<SequenceMove> {
-    let mut out = Vec::new();
-    let many = objects.len() > 1;
-    for (i, o) in objects.iter().enumerate() {
-        let tag = if many {
-            format!(" #{}", i + 1)
-        } else {
-            String::new()
-        };
-        out.extend(geo.pick_and_place(o, &tag));
-    }
-    let mut from = geo.start;
-    for (i, o) in objects.iter().enumerate() {
-        let tag = if many {
-            format!(" #{}", i + 1)
-        } else {
-            String::new()
-        };
-        out.extend(geo.unpack(o, &tag, &from));
-        from = geo.handover;
-    }
-    out
-}
-
 /// Runs the benchmark with an executor.
 pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
-    let cfg =
-        Config::load(&opts.config).with_context(|| format!("loading {}", opts.config.display()))?;
+    let cfg = Config::load(&opts.config)
+        .with_context(|| format!("unable to load {}", opts.config.display()))?;
     let planner = planner(&cfg, opts.tcp_accel_mps2);
     let arm = *planner.ik.arm();
     let mut geo = geometry(&cfg, &arm);
     let mut notes = Vec::new();
     if let Err(e) = planner.ik.family(&geo.handover, planner.gc).and_then(|f| {
-        f.best()
-            .map(|_| ())
-            .ok_or(super::ik::IkError::NoFeasibleArmAngle {
-                gc: planner.gc,
-                detail: String::new(),
-            })
+        f.best().map(|_| ()).ok_or(IkError::NoFeasibleArmAngle {
+            gc: planner.gc,
+            detail: String::new(),
+        })
     }) {
         notes.push(format!(
             "cell.T_base_handover is not reachable in the task configuration {} ({e}); the handover uses the start pose, as the thesis did",
             planner.gc
         ));
-        eprintln!(
-            "motion-bench: warning: {}",
-            notes.last().map_or("", |s| s.as_str())
-        );
+        tracing::warn!("motion-bench: {}", notes.last().map_or("", |s| s.as_str()));
         geo.handover = geo.start;
     }
     let objects = if opts.objects <= 1 {
@@ -342,7 +310,7 @@ pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
             layout.object_tray_m,
             layout.tray_start_m
         );
-        eprintln!("motion-bench: {msg}");
+        tracing::info!("motion-bench: {msg}");
         notes.push(msg);
         vec![o]
     } else {
@@ -362,15 +330,15 @@ pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
         seq.truncate(n.max(1));
     }
     // Station distances.
-    let ref_yaw = super::sequence::jaw_yaw(&geo.start);
+    let ref_yaw = jaw_yaw(&geo.start);
     let mut sd = StationDistances {
         start_object: f64::INFINITY,
         object_tray: f64::INFINITY,
         tray_start: f64::INFINITY,
     };
     for o in &objects {
-        let g = geo.grasp_pose(o, ref_yaw).translation.vector;
-        let p = geo.place_pose(o, ref_yaw).translation.vector;
+        let g = grasp_pose(&geo, o, ref_yaw).translation.vector;
+        let p = place_pose(&geo, o, ref_yaw).translation.vector;
         let s = geo.start.translation.vector;
         sd.start_object = sd.start_object.min((g - s).norm());
         sd.object_tray = sd.object_tray.min((p - g).norm());
@@ -408,7 +376,7 @@ pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
             .plan(&q, &req)
             .with_context(|| format!("planning move {} ({})", k + 1, req.name))?;
         planning_wall += t_plan.elapsed().as_secs_f64();
-        eprintln!(
+        tracing::info!(
             "motion-bench: move {:>2}/{} {:<14} planned {:.3} s over {:.3} m (max TCP {:.3} m/s, {} retimings)",
             k + 1,
             seq.len(),
@@ -418,10 +386,10 @@ pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
             mv.max_tcp_speed_mps,
             mv.retimings
         );
-        if std::env::var_os("TIDYARM_DEBUG_PATH").is_some() {
+        if tracing::enabled!(tracing::Level::DEBUG) {
             for i in 0..=mv.path.segments() {
                 let p = mv.path.pose(mv.path.waypoint_s(i)).translation.vector;
-                eprintln!(
+                tracing::debug!(
                     "  waypoint {i}: s {:.3} p ({:.3}, {:.3}, {:.3}) t {:.3}",
                     mv.path.waypoint_s(i),
                     p.x,
@@ -697,10 +665,11 @@ fn markdown(r: &Report) -> String {
     s
 }
 
-/// Runs the benchmark as the CLI asks: dry run, or live on robot-sim through fri-servo.
+/// Runs the benchmark as the CLI asks: dry run, or live on a simulated cell through fri-servo
+/// (started in `--out`, stopped before this returns).
 pub fn run_cli(opts: &BenchOptions) -> Result<Report> {
-    let cfg =
-        Config::load(&opts.config).with_context(|| format!("loading {}", opts.config.display()))?;
+    let cfg = Config::load(&opts.config)
+        .with_context(|| format!("unable to load {}", opts.config.display()))?;
     let arm = Lbr4::new(cfg.cell.t_flange_tool.isometry());
     if opts.dry_run {
         let mut ex = DryRun {
@@ -711,7 +680,13 @@ pub fn run_cli(opts: &BenchOptions) -> Result<Report> {
         };
         run(opts, &mut ex)
     } else {
-        let mut ex = super::live::LiveRun::start(opts, &cfg)?;
+        let mut ex = CellExecutor::start(
+            "motion-bench",
+            &opts.config,
+            &opts.out,
+            opts.prefix.clone(),
+            &cfg,
+        )?;
         let r = run(opts, &mut ex);
         ex.shutdown();
         r
@@ -723,7 +698,7 @@ mod tests {
     use super::*;
 
     fn repo_config() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/tidyarm.toml")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tidyarm.toml")
     }
 
     /// The short variant of `motion-bench --dry-run` (the live variant is
@@ -848,7 +823,7 @@ mod tests {
         let o = bench_objects(1, cfg.cell.tray.size_m)[0];
         // Over the slot exactly where the final approach starts.
         geo.travel_height_m = o.size_m[2] + geo.guarded_clearance_m + geo.pre_approach_m;
-        let moves = geo.unpack(&o, "", &geo.start);
+        let moves = super::super::sequence::unpack(&geo, &o, "", &geo.start);
         let m = &moves[0].request;
         assert_eq!(m.labels.len(), m.waypoints.len());
         assert_eq!(moves[0].thesis_moves.len(), m.waypoints.len());
