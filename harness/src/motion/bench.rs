@@ -831,10 +831,14 @@ mod tests {
             let d = (w[1].pose.translation.vector - w[0].pose.translation.vector).norm();
             assert!(d > 1e-4, "zero-length segment in {:?}", m.labels);
         }
+        // The via point over the slot coincides with the pre-approach point: the path goes
+        // straight there, and that segment covers the thesis's sub-motion 12 ("over the object").
         assert_eq!(
             m.labels.first().map(String::as_str),
-            Some("over the object")
+            Some("down over the object")
         );
+        assert_eq!(moves[0].thesis_moves.first(), Some(&vec![12]));
+        assert_eq!(moves[0].thesis_moves.last(), Some(&vec![13]));
         assert_eq!(m.labels.last().map(String::as_str), Some("guarded descent"));
         assert_eq!(m.guarded_from, Some(m.waypoints.len() - 1));
         p.plan(&cfg.cell.start_q_rad, m)

@@ -274,14 +274,23 @@ impl SequenceGeometry {
             a.contact_z - self.overtravel_m - target.translation.vector.z,
         );
         let (mut wps, mut labels): (Vec<Waypoint>, Vec<String>) = a.via.into_iter().unzip();
+        let mut thesis = a.thesis;
         // A via point a few millimetres from the pre-approach point (travel height at the
         // pre-approach height) would leave a sliver of a segment that no blend can take at speed:
-        // the path goes straight to the pre-approach point instead.
+        // the path goes straight to the pre-approach point instead, and that segment covers the
+        // dropped one's thesis sub-motions too.
         if wps.last().is_some_and(|w| {
             (w.pose.translation.vector - pre.translation.vector).norm() < MIN_VIA_GAP_M
         }) {
             wps.pop();
             labels.pop();
+            let i = wps.len();
+            if i + 1 < thesis.len() {
+                let dropped = thesis.remove(i);
+                thesis[i].extend(dropped);
+                thesis[i].sort_unstable();
+                thesis[i].dedup();
+            }
         }
         wps.push(self.wp(pre));
         wps.push(self.sharp(g_start));
@@ -307,7 +316,7 @@ impl SequenceGeometry {
                 tcp_z_m: a.contact_z,
             }),
             ends_at_start: false,
-            thesis_moves: a.thesis,
+            thesis_moves: thesis,
         };
         // A transfer that already ends where the final approach starts (travel height equal
         // to the pre-approach height) would leave a zero-length segment.
