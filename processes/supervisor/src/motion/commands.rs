@@ -1,7 +1,7 @@
 //! Planned joint knots → `robot/motion` commands (DESIGN.md §4.1): one `Trajectory`, then
 //! `Append`s (each starting at the previous command's last knot) when the knots exceed one
 //! command's capacity, every one checked with `shared_types::trajectory::validate_shape`
-//! before it may be sent; and `KeepAlive`s while the motion runs.
+//! before it may be sent. Keep-alives are the motion client's (`tidyarm_client::motion`).
 
 use shared_types::kinematics::Lbr4;
 use shared_types::motion::{ForceGuard, Knot, MAX_KNOTS, MotionCommand};
@@ -63,43 +63,6 @@ pub fn validate_all(
     Ok(max_speed)
 }
 
-/// Keeps a running motion alive: emits a `KeepAlive` whenever `period_s` of robot time has
-/// passed since the last one.
-#[derive(Debug, Clone)]
-pub struct KeepAliveTimer {
-    period_ns: u64,
-    horizon_ns: u64,
-    last_ns: Option<u64>,
-}
-
-impl KeepAliveTimer {
-    /// `rate_hz` ≥ 20 (DESIGN.md §4.1); each keep-alive is valid for `horizon_s`.
-    pub fn new(rate_hz: f64, horizon_s: f64) -> Self {
-        Self {
-            period_ns: (1e9 / rate_hz.max(20.0)) as u64,
-            horizon_ns: (horizon_s * 1e9) as u64,
-            last_ns: None,
-        }
-    }
-
-    /// The keep-alive to send now (robot time `now_ns`), if one is due.
-    pub fn poll(&mut self, now_ns: u64, cmd_id: u64, motion_id: u64) -> Option<MotionCommand> {
-        let due = self.last_ns.is_none_or(|l| now_ns >= l + self.period_ns);
-        if !due {
-            return None;
-        }
-        self.last_ns = Some(now_ns);
-        let mut c = MotionCommand::keep_alive(cmd_id, motion_id, now_ns + self.horizon_ns);
-        c.stamp_robot_time_ns = now_ns;
-        Some(c)
-    }
-
-    /// Robot time until which a command sent now should be valid.
-    pub fn valid_until(&self, now_ns: u64) -> u64 {
-        now_ns + self.horizon_ns
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -137,17 +100,5 @@ mod tests {
             assert_eq!(first.qd_radps, last.qd_radps);
         }
         assert!(cmds.iter().all(|c| c.knots().len() <= MAX_KNOTS));
-    }
-
-    #[test]
-    fn keepalive_rate() {
-        let mut t = KeepAliveTimer::new(50.0, 0.2);
-        let mut n = 0;
-        for ms in 0..1000u64 {
-            if t.poll(ms * 1_000_000, 1, 1).is_some() {
-                n += 1;
-            }
-        }
-        assert_eq!(n, 50);
     }
 }
