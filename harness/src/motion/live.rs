@@ -101,11 +101,6 @@ impl CellExecutor {
         s.robot_time_ns.saturating_sub(self.t0_ns) as f64 * 1e-9
     }
 
-    /// The cell, while it runs.
-    pub fn cell(&self) -> Option<&SimCell> {
-        self.cell.as_ref()
-    }
-
     /// Stops the cell (every process exits: the servo and robot-sim write their statistics
     /// files, `OUT/servo-stats.json` and `OUT/sim-stats.json`). Robot time runs freely from
     /// here, so nothing waits on the executor while the processes stop.
