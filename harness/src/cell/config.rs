@@ -244,6 +244,10 @@ mod tests {
                 "paths.datasets",
                 toml::Value::String(reloaded.paths.datasets.clone().unwrap()),
             ),
+            (
+                "supervisor.ledger_path",
+                toml::Value::String(c.path.with_file_name(LEDGER).to_string_lossy().into_owned()),
+            ),
         ] {
             set_key(&mut expected, k, v, &src).unwrap();
         }
