@@ -159,7 +159,7 @@ fn status(
             return Ok(CtlOutcome::Ok);
         }
         if last.is_none() && Instant::now() > deadline {
-            eprintln!(
+            tracing::warn!(
                 "supervisor ctl: no supervisor/status within {:.1} s on prefix {:?} (is the supervisor running?)",
                 o.timeout.as_secs_f64(),
                 o.ipc.prefix
@@ -194,7 +194,7 @@ fn command(
                 break;
             }
             if Instant::now() > deadline {
-                eprintln!(
+                tracing::warn!(
                     "supervisor ctl: no servo subscribes robot/stop on prefix {:?}: the Stop reached nobody",
                     o.ipc.prefix
                 );
@@ -255,7 +255,7 @@ fn command(
                 o.timeout.as_secs_f64()
             );
         } else {
-            eprintln!(
+            tracing::warn!(
                 "supervisor ctl: no supervisor answered {} within {:.1} s on prefix {:?}",
                 kind.name(),
                 o.timeout.as_secs_f64(),

@@ -109,7 +109,7 @@ pub fn run(a: &GraspArgs) -> Result<()> {
     let img = overlay::draw(&gray, &p, &contours)?;
     overlay::write_png(&a.out.join("overlay.png"), &img)?;
     match &p.selected {
-        Some(s) => eprintln!(
+        Some(s) => tracing::info!(
             "planner grasp: {} object(s); selected object {} at ({:.4}, {:.4}) m yaw {:.3} rad; {:.2} ms",
             p.objects.len(),
             s.object_index,
@@ -118,7 +118,7 @@ pub fn run(a: &GraspArgs) -> Result<()> {
             s.yaw_rad,
             p.timings_ms.total_ms
         ),
-        None => eprintln!(
+        None => tracing::info!(
             "planner grasp: {} object(s); no grasp: {}",
             p.objects.len(),
             p.reason.as_deref().unwrap_or("")

@@ -370,7 +370,7 @@ pub fn run_bench(a: &BenchArgs) -> anyhow::Result<()> {
         threads,
         progress: !a.quiet,
     };
-    eprintln!(
+    tracing::info!(
         "place-bench: {} runs × {} classes × {} instances × {} orders on {} threads",
         runs.len(),
         spec.classes.len(),

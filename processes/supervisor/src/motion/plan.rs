@@ -505,12 +505,13 @@ impl Planner {
                     });
                 }
                 Err((command, r)) => {
-                    if std::env::var_os("TIDYARM_DEBUG_PATH").is_some() {
+                    if tracing::enabled!(target: "supervisor::plan", tracing::Level::DEBUG) {
                         let i = prof_t.t.iter().position(|&t| t >= r.t_s).unwrap_or(0);
                         for k in i.saturating_sub(3)..(i + 3).min(grid.len()) {
                             let g = &grid[k];
-                            eprintln!(
-                                "  grid {k} s {:.4} t {:.4} x {:.3e} u {:.3e} q {:.4} dq {:.4} ddq {:.4} psi {:.4}",
+                            tracing::debug!(
+                                target: "supervisor::plan",
+                                "grid {k} s {:.4} t {:.4} x {:.3e} u {:.3e} q {:.4} dq {:.4} ddq {:.4} psi {:.4}",
                                 g.s,
                                 prof_t.t[k],
                                 prof_t.x[k],
