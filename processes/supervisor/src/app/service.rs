@@ -211,6 +211,24 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         timeouts,
     };
     let mut machine = Machine::new(Task::from_config(&cfg)?, settings, ledger);
+    {
+        let mut io = Io {
+            motion: &mut motion,
+            gripper: &mut gripper,
+            planner: &mut planner,
+            camera: &mut camera,
+            events: &mut events,
+        };
+        machine.attach(&mut io);
+    }
+    if opts.mode == Mode::Run && machine.state() == StateKind::Faulted {
+        return Err(anyhow!(
+            "unable to start a run since {}; a restarted supervisor moves only after an operator's ack and start (supervisor serve, then supervisor ctl ack, supervisor ctl start)",
+            machine
+                .fault()
+                .map_or_else(String::new, ToString::to_string)
+        ));
+    }
     notify(Lifecycle::Ready);
     let wall0 = Instant::now();
     let mut last_status: Option<SupervisorStatus> = None;

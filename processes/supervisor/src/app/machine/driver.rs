@@ -489,6 +489,86 @@ impl Machine {
         self.go(StateKind::Stopping, io);
     }
 
+    /// Attaches to the cell as the ledger and the jaws say it is: idle, or — when the ledger's last
+    /// records show work an earlier supervisor left (an object in the jaws, a pick under way,
+    /// objects on the tray) — `faulted(restarted)`, waiting for `ack` then `start`. An object
+    /// the ledger has in the jaws stays in hand only if the jaws hold something now; otherwise
+    /// it is journalled as dropped.
+    pub fn attach(&mut self, io: &mut Io<'_>) {
+        if let Some(st) = io.motion.state() {
+            self.now_ns = st.robot_time_ns;
+        }
+        let replay = self.ledger.replay().clone();
+        let unfinished = replay.in_hand.is_some()
+            || matches!(
+                replay.last,
+                Some(crate::app::ledger::Record::Picking { .. })
+            )
+            || !replay.on_tray.is_empty();
+        if !unfinished {
+            return;
+        }
+        let jaws = io.gripper.read();
+        if let Ok(r) = &jaws {
+            self.jaw_opening_m = r.opening_m;
+        }
+        let holding = jaws
+            .as_ref()
+            .is_ok_and(|r| r.opening_m.is_finite() && r.opening_m >= EMPTY_JAWS_M);
+        self.begin_run();
+        self.phase = match &replay.last {
+            Some(crate::app::ledger::Record::Removed { .. }) => RunPhase::Unpacking,
+            Some(crate::app::ledger::Record::InHand { entry }) if entry.id != 0 => {
+                RunPhase::Unpacking
+            }
+            _ => RunPhase::Picking,
+        };
+        if let Some(e) = replay.in_hand.clone() {
+            if holding {
+                let width = jaws.as_ref().map_or(e.grip_width_m, |r| r.opening_m);
+                self.in_hand = Some(Carry {
+                    width_m: width,
+                    ..states::carry_of(&e)
+                });
+                if e.id != 0 {
+                    self.unpack = Some(Unpacking {
+                        entry: e.clone(),
+                        gap: 0,
+                        row: None,
+                        returning: false,
+                    });
+                    self.phase = RunPhase::Unpacking;
+                } else {
+                    self.resume_entry = Some(e);
+                }
+            } else if self
+                .journal(io, |l| l.removed(e.id, Removal::Dropped))
+                .is_none()
+            {
+                return;
+            }
+        }
+        let what = replay
+            .last
+            .as_ref()
+            .map_or_else(String::new, |r| r.describe());
+        let reason = FaultReason::Restarted(format!(
+            "{what}; {} object(s) on the tray; the jaws {}",
+            self.ledger.entries().len(),
+            match (&jaws, holding) {
+                (Ok(r), true) => format!("hold something {:.1} mm wide", r.opening_m * 1e3),
+                (Ok(_), false) => "are empty".to_string(),
+                (Err(e), _) => format!("could not be read ({e})"),
+            }
+        ));
+        tracing::warn!(target: "supervisor::machine", "{reason}: ack, then start");
+        self.last_error = reason.to_string();
+        self.fault = Some(reason);
+        self.acked = false;
+        self.state = StateKind::Faulted;
+        self.activity = Activity::Operator;
+    }
+
     /// Whether the machine needs robot time cycle by cycle (it moves or waits for a motion, a
     /// frame, a planner, the jaws or the person); false while it waits for an operator.
     pub fn wants_ticks(&self) -> bool {

@@ -71,6 +71,7 @@
 //! | `paused` | wait for rest, then `resume` | — | `resume` at rest | the paused state, entered again (its move planned from where the arm stands, passed waypoints dropped) |
 //! | any | | | `stop` | robot/stop Stop (latched at the servo), jaws stopped → `stopping` |
 //! | `stopping` | wait for rest | — | at rest | `faulted(operator stop)` |
+//! | (attach) | the ledger's last record shows unfinished work (an object in the jaws, a pick under way, objects on the tray) | — | — | `faulted(restarted)`, the jaws read; an object the ledger has in the jaws that the jaws do not hold is journalled `removed` (dropped) |
 //! | `faulted` | — (operator) | — | `ack` | robot/stop AckFaults (acknowledged) |
 //! | | | | `start` after `ack` | `recover`: an object in the jaws goes to its slot (`transfer`) or to the handover; empty jaws: up and to the start pose → `look` / next tray object |
 
@@ -338,6 +339,9 @@ pub enum FaultReason {
     Port(String),
     /// A step that cannot go on safely by itself.
     Task(String),
+    /// A supervisor came up where an earlier one left work (the ledger's last intent); it moves
+    /// only after `ack` and `start`.
+    Restarted(String),
 }
 
 impl std::fmt::Display for FaultReason {
@@ -351,6 +355,7 @@ impl std::fmt::Display for FaultReason {
             Self::Ledger(d) => write!(f, "ledger: {d}"),
             Self::Port(d) => write!(f, "port: {d}"),
             Self::Task(d) => write!(f, "{d}"),
+            Self::Restarted(d) => write!(f, "restarted after: {d}"),
         }
     }
 }
@@ -621,6 +626,9 @@ pub struct Machine {
     recover_then: StateKind,
     /// Open the jaws to this before the recovery move (let go of what they hold).
     recover_open_m: Option<f64>,
+    /// After a restart: the ledger's entry of the object the jaws still hold (placed in its slot
+    /// by the recovery).
+    resume_entry: Option<LedgerEntry>,
     in_hand: Option<Carry>,
     in_contact: bool,
     failed_at: Vec<[f64; 2]>,
@@ -695,6 +703,7 @@ impl Machine {
             recover_move: RecoverMove::ToStart,
             recover_then: StateKind::Look,
             recover_open_m: None,
+            resume_entry: None,
             in_hand: None,
             in_contact: false,
             failed_at: Vec::new(),

@@ -1124,6 +1124,19 @@ impl Machine {
             let next = self.next_unpack_state();
             return self.recover(RecoverMove::Up, next);
         }
+        if let Some(mut e) = self.resume_entry.take() {
+            // Placed by the recovery after a restart: the slot the ledger planned for it.
+            e.robot_time_s = self.run_time_s();
+            if let Some(c) = self.in_hand {
+                e.grip_width_m = c.width_m;
+            }
+            if self.journal(io, |l| l.placed(e)).is_none() {
+                return StateKind::Stopping;
+            }
+            self.in_hand = None;
+            self.counts.placed += 1;
+            return StateKind::Retreat;
+        }
         let Some(a) = self.attempt.clone() else {
             return StateKind::Retreat;
         };
@@ -1200,7 +1213,7 @@ fn jaws_width(e: JawsEnd) -> f64 {
 }
 
 /// The carry of a tray object (where it lies, how it was held).
-fn carry_of(e: &LedgerEntry) -> Carry {
+pub(super) fn carry_of(e: &LedgerEntry) -> Carry {
     Carry {
         place_pose: super::super::task::pose7(&e.place_pose),
         width_m: e.grip_width_m,

@@ -800,6 +800,33 @@ impl Rig {
         self.m.state()
     }
 
+    /// A new supervisor on the same ledger and cell (the old one is gone: its ledger lock too),
+    /// attached as `supervisor serve` attaches.
+    fn restart(&mut self) {
+        let cfg = repo_config();
+        drop(std::mem::replace(
+            &mut self.m,
+            Machine::new(
+                Task::from_config(&cfg).unwrap(),
+                settings(false),
+                Ledger::open(&self.dir.join("scratch.jsonl")).unwrap(),
+            ),
+        ));
+        self.m = Machine::new(
+            Task::from_config(&cfg).unwrap(),
+            settings(false),
+            Ledger::open(&self.dir.join("ledger.jsonl")).unwrap(),
+        );
+        let mut io = Io {
+            motion: &mut self.motion,
+            gripper: &mut self.jaws,
+            planner: &mut self.planner,
+            camera: &mut self.camera,
+            events: &mut self.events,
+        };
+        self.m.attach(&mut io);
+    }
+
     fn failed(&self, f: Failure) -> u32 {
         self.m.counts().failed[f.code() as usize]
     }
@@ -1661,4 +1688,78 @@ fn unpack_from_done_hands_over_what_stayed_on_the_tray() {
     assert_eq!(r.settle(200.0), StateKind::Done);
     assert!(r.m.ledger().entries().is_empty());
     assert_eq!(r.m.counts().handed_over, 1);
+}
+
+/// A supervisor that died with an object in the jaws: the next one comes up faulted(restarted),
+/// moves only after ack and start, puts the object in its slot and finishes the run.
+#[test]
+fn a_restarted_supervisor_waits_for_ack_and_start_then_places_what_it_holds() {
+    let mut r = Rig::new("restart", vec![block(0.0, 0.0), block(0.08, 0.06)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until(60.0, |m| m.state() == StateKind::Transfer
+        && m.run_time_s() > 0.0));
+    for _ in 0..200 {
+        r.tick();
+    }
+    // The supervisor dies mid-transfer (the servo's lease stops the arm).
+    {
+        let mut w = r.w.borrow_mut();
+        w.traj = None;
+        w.state.result = motion_result::STOPPED;
+        w.state.qd_cmd_radps = [0.0; 7];
+        w.progress = MotionProgress::Stopped {
+            cause: stop_cause::EXPIRED,
+        };
+    }
+    r.restart();
+    assert_eq!(r.m.state(), StateKind::Faulted);
+    assert!(
+        matches!(r.m.fault(), Some(FaultReason::Restarted(d)) if d.contains("in hand")),
+        "{:?}",
+        r.m.fault()
+    );
+    let s = r.m.status();
+    assert!(
+        s.last_intent_text().starts_with("in hand"),
+        "{}",
+        s.last_intent_text()
+    );
+    assert!((s.jaw_opening_m - 0.02).abs() < 1e-9);
+    // Nothing moves on its own.
+    let begins = r.w.borrow().begins;
+    for _ in 0..500 {
+        r.tick();
+    }
+    assert_eq!(r.w.borrow().begins, begins);
+    assert!(r.cmd(K::Start).is_err());
+    r.cmd(K::Ack).unwrap();
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(400.0), StateKind::Done);
+    // The held block went to its slot (placed once), the other was picked too, both handed over.
+    let ops = r.ledger_ops();
+    assert_eq!(ops.iter().filter(|o| *o == "placed").count(), 2, "{ops:?}");
+    assert!(r.m.ledger().entries().is_empty());
+    assert!(r.w.borrow().objects.iter().all(|o| o.at == Where::Gone));
+}
+
+#[test]
+fn a_restarted_supervisor_whose_jaws_are_empty_journals_the_object_as_dropped() {
+    let mut r = Rig::new("restartempty", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::Transfer, 60.0));
+    {
+        // The object fell out while nobody was watching.
+        let mut w = r.w.borrow_mut();
+        if let Some(i) = w.held.take() {
+            w.objects[i].at = Where::Table([0.05, -0.05]);
+        }
+        w.opening = 0.0;
+        w.traj = None;
+        w.state.result = motion_result::STOPPED;
+        w.state.qd_cmd_radps = [0.0; 7];
+    }
+    r.restart();
+    assert_eq!(r.m.state(), StateKind::Faulted);
+    assert_eq!(r.ledger_ops().last().map(String::as_str), Some("removed"));
+    assert!(r.m.ledger().replay().in_hand.is_none());
 }
