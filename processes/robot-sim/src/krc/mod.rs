@@ -27,6 +27,7 @@ pub mod net;
 pub mod plugins;
 pub mod quality;
 pub mod stats;
+pub mod trace;
 pub mod world;
 
 use std::collections::HashMap;
@@ -97,6 +98,13 @@ pub struct RunArgs {
     /// Write run statistics (JSON) here at exit and on SIGTERM/SIGINT.
     #[arg(long)]
     pub stats_out: Option<PathBuf>,
+    /// Write the arm's true trajectory here, one record per cycle ([`trace`]).
+    #[arg(long)]
+    pub trace_out: Option<PathBuf>,
+    /// Write where every scene object is at the end (JSON: name, place, base-frame position)
+    /// here when the run ends.
+    #[arg(long)]
+    pub truth_out: Option<PathBuf>,
     /// Pin the controller thread to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
@@ -218,6 +226,11 @@ pub fn run(args: RunArgs) -> Result<()> {
         args.duration_s
             .map_or(u64::MAX, |d| (d / period_s).round() as u64),
     );
+    if let Some(p) = &args.trace_out {
+        let hook = trace::TraceHook::create(p)
+            .with_context(|| format!("unable to create the trajectory trace {}", p.display()))?;
+        hooks.add_cycle_hook(hook);
+    }
     let setup = LoopSetup {
         period_s,
         servo,
@@ -283,7 +296,35 @@ pub fn run(args: RunArgs) -> Result<()> {
         std::fs::write(p, serde_json::to_string_pretty(&stats)?)
             .with_context(|| format!("unable to write stats to {}", p.display()))?;
     }
+    if let Some(p) = &args.truth_out {
+        std::fs::write(p, serde_json::to_string_pretty(&scene_truth())?)
+            .with_context(|| format!("unable to write the scene truth to {}", p.display()))?;
+    }
     Ok(())
+}
+
+/// Where every object of the running cell is (empty without a cell).
+fn scene_truth() -> serde_json::Value {
+    let Some(cell) = crate::cell::live_cell() else {
+        return json!({"objects": []});
+    };
+    let c = cell.lock().unwrap_or_else(|e| e.into_inner());
+    let objects: Vec<serde_json::Value> = c
+        .scene
+        .objects
+        .iter()
+        .zip(&c.places)
+        .map(|(o, place)| {
+            let t = o.pose3.unwrap_or_else(|| o.pose.to_isometry());
+            let b = c.params.t_base_table * t;
+            json!({
+                "name": o.name,
+                "place": place,
+                "base_xyz_m": [b.translation.x, b.translation.y, b.translation.z],
+            })
+        })
+        .collect();
+    json!({"objects": objects})
 }
 
 fn elevate(priority: i32, cpu: Option<usize>, no_fifo: bool) -> serde_json::Value {
