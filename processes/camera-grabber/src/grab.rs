@@ -246,7 +246,7 @@ pub fn run_grabber(
     notify.ready();
     tracing::info!("publishing camera/frame from {source}");
     let mut st = GrabStats::default();
-    let mut seq = 0u64;
+    let mut seq = first_seq();
     let (mut last_status, mut status_at) = (String::new(), Instant::now());
     while !stop.load(Ordering::Relaxed) {
         beat.beat();
@@ -266,9 +266,9 @@ pub fn run_grabber(
         match src.grab() {
             Ok(Grab::Frame(f)) => {
                 let state = joints.as_mut().and_then(|j| j.poll().copied());
-                seq += 1;
                 let h = make_header(seq, &f, state.as_ref(), cfg, opts.max_state_age);
                 publish(&publisher, &h, &f.data)?;
+                seq += 1;
                 st.frames += 1;
                 if h.flags & FRAME_JOINTS_VALID != 0 {
                     st.frames_with_joints += 1;
@@ -293,4 +293,15 @@ pub fn run_grabber(
     st.failures = hl.failures;
     st.last_error = hl.last_error;
     Ok(st)
+}
+
+/// The sequence number of this run's first frame: the wall clock in microseconds, so a
+/// restarted grabber never reuses a number an earlier run published (a request naming a frame
+/// by number must not get a frame of the grabber's previous life from the planner's history,
+/// taken at another pose). Frames are numbered one up from there, far slower than a microsecond.
+fn first_seq() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_micros() as u64)
+        .max(1)
 }
