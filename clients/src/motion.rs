@@ -875,6 +875,9 @@ impl MotionClient {
                 reason: format!("command {i} is a {}, not an append", kind_name(c)),
             });
         }
+        // The newest robot time, not the last tick's: the caller may have spent wall time since
+        // (a journal write, say), and a lease counted from a stale time could expire on arrival.
+        self.drain()?;
         let now_state = self.latest.ok_or(MotionError::NoState)?;
         let now = now_state.robot_time_ns;
         let valid_until = now.saturating_add(s_to_ns(self.opts.lease_s));

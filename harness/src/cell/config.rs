@@ -4,7 +4,8 @@
 //! * `fri.port` — a free UDP port (bound to port 0, read, closed), so cells run side by side;
 //! * `gripper.serial_device` and `gripper.sim_pty_link` — `OUT/pg70.pty`: robot-sim links its
 //!   PG70 pseudo-terminal there and the supervisor opens it as it would a real serial port;
-//! * `supervisor.ledger_path` — `OUT/ledger.jsonl` (the simulated tray is the cell's own);
+//! * `supervisor.ledger_path` — `OUT/ledger.jsonl` (the simulated tray is the cell's own) and
+//!   `supervisor.reports_dir` — `OUT/runs`;
 //! * `paths.datasets` — made absolute: a relative one is relative to the repository root, which
 //!   [`rt_config::Config::repo_root`] takes from the config file's place, and that moved;
 //! * `camera.source = "sim"` — only when asked (the grabber's unit names no `--source` for the
@@ -18,6 +19,8 @@ pub const CELL_CONFIG: &str = "cell.toml";
 pub const PTY_LINK: &str = "pg70.pty";
 /// The tray ledger of the cell's supervisor (the simulated tray starts empty with the cell).
 pub const LEDGER: &str = "ledger.jsonl";
+/// Where the cell's `supervisor serve` writes its run reports.
+pub const REPORTS: &str = "runs";
 
 /// Why the run's configuration could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -131,6 +134,10 @@ pub fn write_cell_config(
     set(
         "supervisor.ledger_path",
         toml::Value::String(out.join(LEDGER).to_string_lossy().into_owned()),
+    )?;
+    set(
+        "supervisor.reports_dir",
+        toml::Value::String(out.join(REPORTS).to_string_lossy().into_owned()),
     )?;
     set(
         "paths.datasets",
@@ -247,6 +254,15 @@ mod tests {
             (
                 "supervisor.ledger_path",
                 toml::Value::String(c.path.with_file_name(LEDGER).to_string_lossy().into_owned()),
+            ),
+            (
+                "supervisor.reports_dir",
+                toml::Value::String(
+                    c.path
+                        .with_file_name(REPORTS)
+                        .to_string_lossy()
+                        .into_owned(),
+                ),
             ),
         ] {
             set_key(&mut expected, k, v, &src).unwrap();

@@ -108,9 +108,9 @@ enum Cmd {
     Serve {
         #[command(flatten)]
         app: AppArgs,
-        /// Report folder.
-        #[arg(long, default_value = "/var/lib/tidyarm/runs")]
-        out: PathBuf,
+        /// Report folder (default: [supervisor] reports_dir of the config).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Operator control of a running supervisor: status | start | pause | resume | stop |
     /// unpack | confirm-cleared | ack. `stop` also publishes a Stop on robot/stop itself.
@@ -201,6 +201,10 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
             })
         }
         Cmd::Serve { app, out } => {
+            let out = match out {
+                Some(o) => o,
+                None => PathBuf::from(rt_config::Config::load(&app.config)?.supervisor.reports_dir),
+            };
             let opts = service_options(app, out, Mode::Serve, String::new());
             with_systemd(|notify| supervisor::app::service::run(&opts, notify))?;
             Ok(ExitCode::SUCCESS)

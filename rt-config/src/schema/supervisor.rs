@@ -16,6 +16,8 @@ pub struct SupervisorConfig {
     pub lease_s: f64,
     /// Path of the tray ledger journal.
     pub ledger_path: String,
+    /// Where `supervisor serve` writes each run's report (`run-NNN/`).
+    pub reports_dir: String,
 }
 
 impl Default for SupervisorConfig {
@@ -24,6 +26,7 @@ impl Default for SupervisorConfig {
             keepalive_hz: 50.0,
             lease_s: 0.3,
             ledger_path: "/var/lib/tidyarm/tray-ledger.jsonl".into(),
+            reports_dir: "/var/lib/tidyarm/runs".into(),
         }
     }
 }

@@ -109,6 +109,7 @@ impl MotionPort for CellMotion {
 pub struct CellGripper {
     drv: Gripper,
     ends: VecDeque<JawsEnd>,
+    reading: Option<JawsReading>,
 }
 
 impl CellGripper {
@@ -117,6 +118,7 @@ impl CellGripper {
         Self {
             drv,
             ends: VecDeque::new(),
+            reading: None,
         }
     }
 
@@ -132,9 +134,24 @@ impl CellGripper {
                     self.ends
                         .push_back(JawsEnd::Blocked(f64::from(position_mm) * 1e-3));
                 }
+                Reply::State { .. } => {
+                    if let Some(st) = GripperState::from_reply(&r) {
+                        self.reading = Some(JawsReading {
+                            opening_m: st.opening_m,
+                            referenced: st.referenced(),
+                            error: st.error,
+                        });
+                    }
+                }
                 Reply::Error { code } => {
                     return Err(PortError(format!(
                         "the PG70 on {} reports error {code:#04x}",
+                        self.drv.path().display()
+                    )));
+                }
+                Reply::Failed { command, code } => {
+                    return Err(PortError(format!(
+                        "the PG70 on {} refused command {command:#04x} with code {code:#04x}",
                         self.drv.path().display()
                     )));
                 }
@@ -147,22 +164,21 @@ impl CellGripper {
 
 impl GripperPort for CellGripper {
     fn reference(&mut self) -> Result<(), PortError> {
-        self.drv.reference().map_err(PortError::new)
+        self.drv.send_reference().map_err(PortError::new)
     }
 
     fn move_to(&mut self, opening_m: f64) -> Result<(), PortError> {
         self.drv
-            .move_to(opening_m, None, None)
-            .map(|_| ())
+            .send_move(opening_m, None, None)
             .map_err(PortError::new)
     }
 
     fn grip(&mut self, force_n: f64) -> Result<(), PortError> {
-        self.drv.grip(force_n, None).map_err(PortError::new)
+        self.drv.send_grip(force_n, None).map_err(PortError::new)
     }
 
     fn stop(&mut self) -> Result<(), PortError> {
-        self.drv.stop().map_err(PortError::new)
+        self.drv.send_stop().map_err(PortError::new)
     }
 
     fn read(&mut self) -> Result<JawsReading, PortError> {
@@ -175,6 +191,18 @@ impl GripperPort for CellGripper {
             referenced: s.referenced(),
             error: s.error,
         })
+    }
+
+    fn request_reading(&mut self) -> Result<(), PortError> {
+        self.drv.send_get_state().map_err(PortError::new)
+    }
+
+    fn reading(&mut self) -> Result<Option<JawsReading>, PortError> {
+        let events = self.drv.take_events();
+        self.collect(events)?;
+        let fresh = self.drv.poll(Duration::ZERO).map_err(PortError::new)?;
+        self.collect(fresh)?;
+        Ok(self.reading.take())
     }
 
     fn poll_end(&mut self) -> Result<Option<JawsEnd>, PortError> {

@@ -101,7 +101,10 @@ pub struct JawsReading {
     pub error: u8,
 }
 
-/// The PG70.
+/// The PG70. The commands only send (the machine steps while the arm moves and the servo's
+/// lease runs: it never waits for the serial line then); the module's refusal of one comes back
+/// as the error of a later [`poll_end`](Self::poll_end) or [`reading`](Self::reading), a silent
+/// module as a jaw motion that never ends (the state's timeout).
 pub trait GripperPort {
     /// Starts the reference run.
     fn reference(&mut self) -> Result<(), PortError>;
@@ -111,8 +114,12 @@ pub trait GripperPort {
     fn grip(&mut self, force_n: f64) -> Result<(), PortError>;
     /// Stops the jaws.
     fn stop(&mut self) -> Result<(), PortError>;
-    /// Reads the state now.
+    /// Reads the state now (blocks for the module's answer: only where no motion runs).
     fn read(&mut self) -> Result<JawsReading, PortError>;
+    /// Asks for the state without waiting; the answer comes through [`reading`](Self::reading).
+    fn request_reading(&mut self) -> Result<(), PortError>;
+    /// The newest state that arrived since the last call, if any (never blocks).
+    fn reading(&mut self) -> Result<Option<JawsReading>, PortError>;
     /// The end of the current jaw motion, if it came.
     fn poll_end(&mut self) -> Result<Option<JawsEnd>, PortError>;
     /// Drops motion ends that arrived before the next command (a late impulse of the previous

@@ -241,6 +241,7 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
     };
     let mut started = opts.mode == Mode::Serve;
     let mut signal_taken = false;
+    let slow_step = Duration::from_secs_f64(cfg.supervisor.lease_s / 4.0);
     loop {
         let working = machine.wants_ticks();
         if working {
@@ -342,7 +343,20 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
             machine.lost_robot_state(&mut io, STATE_WATCHDOG);
             last_fresh = Instant::now();
         }
+        let step_began = Instant::now();
+        let state_before = machine.state();
         machine.step(&mut io);
+        let step_took = step_began.elapsed();
+        if step_took > slow_step {
+            // Keep-alives go out between steps: a step this long eats into the servo's lease.
+            tracing::warn!(
+                "a step of the state machine took {:.0} ms ({} -> {}); the lease is {:.0} ms",
+                step_took.as_secs_f64() * 1e3,
+                state_before.name(),
+                machine.state().name(),
+                cfg.supervisor.lease_s * 1e3
+            );
+        }
         // Reports.
         let record = machine.take_report().or_else(|| {
             (opts.mode == Mode::Run

@@ -744,10 +744,21 @@ fn planner_outcome(f: PlannerFailure) -> Outcome {
 
 /// Polls a move: its progress, and (when carrying) the jaws.
 fn poll_move(mv: &mut MoveRun, io: &mut Io<'_>, now: u64) -> Result<Option<Outcome>, FaultReason> {
-    if mv.watch_jaws && !mv.dropped && now >= mv.next_jaw_check_ns {
-        mv.next_jaw_check_ns = now + (JAW_WATCH_PERIOD_S * 1e9) as u64;
-        let r = io.gripper.read().map_err(|e| FaultReason::Gripper(e.0))?;
-        if r.opening_m.is_finite() && r.opening_m < EMPTY_JAWS_M {
+    if mv.watch_jaws && !mv.dropped {
+        // Never wait for the PG70 while the arm moves: ask, and look at the answer when it came.
+        if now >= mv.next_jaw_check_ns {
+            mv.next_jaw_check_ns = now + (JAW_WATCH_PERIOD_S * 1e9) as u64;
+            io.gripper
+                .request_reading()
+                .map_err(|e| FaultReason::Gripper(e.0))?;
+        }
+        if let Some(r) = io
+            .gripper
+            .reading()
+            .map_err(|e| FaultReason::Gripper(e.0))?
+            && r.opening_m.is_finite()
+            && r.opening_m < EMPTY_JAWS_M
+        {
             mv.dropped = true;
             io.motion.hold().map_err(|e| FaultReason::Port(e.0))?;
         }

@@ -90,6 +90,7 @@ struct World {
     jaws_silent: bool,
     jaw_stops: usize,
     held: Option<usize>,
+    reading_requested: bool,
     drop_after_s: Option<f64>,
     held_since_ns: u64,
     // scene
@@ -156,6 +157,7 @@ impl World {
             jaws_silent: false,
             jaw_stops: 0,
             held: None,
+            reading_requested: false,
             drop_after_s: None,
             held_since_ns: 0,
             objects,
@@ -597,6 +599,21 @@ impl GripperPort for FakeJaws {
             referenced: w.referenced,
             error: 0,
         })
+    }
+    fn request_reading(&mut self) -> Result<(), PortError> {
+        self.0.borrow_mut().reading_requested = true;
+        Ok(())
+    }
+    fn reading(&mut self) -> Result<Option<JawsReading>, PortError> {
+        let mut w = self.0.borrow_mut();
+        if !std::mem::take(&mut w.reading_requested) {
+            return Ok(None);
+        }
+        Ok(Some(JawsReading {
+            opening_m: w.opening,
+            referenced: w.referenced,
+            error: 0,
+        }))
     }
     fn poll_end(&mut self) -> Result<Option<JawsEnd>, PortError> {
         Ok(self.0.borrow_mut().jaw_end.take())
