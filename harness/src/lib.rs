@@ -7,6 +7,8 @@
 //!   round trip and the Python peer of the thesis pipeline;
 //! * [`motion`] — `tidyarm-sim motion-bench` (the thesis's motion sequence, live on a simulated
 //!   cell or as a dry run) and `tidyarm-sim showcase` (the trajectory showcase of `scripts/demo`);
+//! * [`faults`] — `tidyarm-sim fault-matrix`: process-level faults on the simulated cell and
+//!   what it survived;
 //! * [`run`] — `tidyarm-sim run`: the supervisor attached to a simulated cell, one run, its
 //!   report;
 //! * [`cell`] — the simulated cell: robot-sim and the production processes, each started with
@@ -15,5 +17,6 @@
 pub mod bench;
 pub mod cell;
 pub mod eval;
+pub mod faults;
 pub mod motion;
 pub mod run;

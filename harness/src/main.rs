@@ -17,6 +17,9 @@ enum Cmd {
     /// Run a simulated cell (robot-sim + fri-servo, camera-grabber, planner with their units'
     /// arguments) until SIGINT/SIGTERM; prints {"prefix", "config", "pg70"} when ready.
     Cell(tidyarm_harness::cell::cli::CellArgs),
+    /// The process-level fault matrix: faults × targets × phases on one-object runs; writes
+    /// fault-matrix.json and fault-matrix.md.
+    FaultMatrix(tidyarm_harness::faults::MatrixArgs),
     /// The application on a simulated cell: the cell's processes with their units' arguments,
     /// then `supervisor run` attached to them; report.json/md and pictures in --out.
     Run(tidyarm_harness::run::RunArgs),
@@ -44,6 +47,21 @@ fn main() -> anyhow::Result<()> {
         .init();
     match cli.cmd {
         Cmd::Cell(a) => tidyarm_harness::cell::cli::run(&a),
+        Cmd::FaultMatrix(a) => {
+            let r = tidyarm_harness::faults::run_matrix(&a)?;
+            println!(
+                "{}",
+                serde_json::json!({"cells": r.cells.len(), "survived": r.survived, "unsafe_motions": r.unsafe_motions, "objects_lost": r.objects_lost})
+            );
+            if r.survived < r.cells.len() {
+                anyhow::bail!(
+                    "{} of {} fault-matrix cells did not survive",
+                    r.cells.len() - r.survived,
+                    r.cells.len()
+                );
+            }
+            Ok(())
+        }
         Cmd::Run(a) => {
             let r = tidyarm_harness::run::run(&a)?;
             println!("{r}");

@@ -7,7 +7,7 @@
 //! | process | command line | ready when |
 //! |---|---|---|
 //! | `fri-servo` | `ExecStart=` of `scripts/systemd/tidyarm-fri-servo.service` ([`mod@unit`]) + `--stats-out OUT/servo-stats.json` | it prints `{"fri_port": N}` |
-//! | `robot-sim` | `robot-sim run --config OUT/cell.toml [--scenario S] --clock lockstep\|realtime --stats-out OUT/sim-stats.json` (it has no unit: these are the harness's own) | it prints `{"krc_port": N}` and `{"gripper_pty": PATH}` and `OUT/pg70.pty` links to it |
+//! | `robot-sim` | `robot-sim run --config OUT/cell.toml [--scenario S] --clock lockstep\|realtime --stats-out OUT/sim-stats.json --trace-out OUT/sim-trace.bin --truth-out OUT/scene-truth.json` (it has no unit: these are the harness's own; the trace is the arm's true trajectory, the truth where every object ended) | it prints `{"krc_port": N}` and `{"gripper_pty": PATH}` and `OUT/pg70.pty` links to it |
 //! | `camera-grabber` | `ExecStart=` of `tidyarm-camera-grabber.service`, its `--source` replaced by `sim` (or, once the unit names none, `[camera] source = "sim"` in `cell.toml`) | one of its nodes publishes on `camera/frame` |
 //! | `planner` | `ExecStart=` of `tidyarm-planner.service` | one of its nodes serves `planner/grasp` |
 //!
@@ -46,6 +46,11 @@ use std::process::ExitStatus;
 use std::time::{Duration, Instant};
 use tidyarm_client::procgroup::{ChildId, ProcError, ProcGroup, ProcSpec, sibling_binary};
 use unit::{Substitutions, UnitCommand, UnitError};
+
+/// robot-sim's true trajectory of the arm (`robot_sim::krc::trace`), in the cell's folder.
+pub const SIM_TRACE: &str = "sim-trace.bin";
+/// Where robot-sim's objects are when it stops, in the cell's folder.
+pub const SCENE_TRUTH: &str = "scene-truth.json";
 
 /// robot-sim's clock mode (DESIGN.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -365,6 +370,10 @@ impl SimCell {
             opts.clock.as_arg().into(),
             "--stats-out".into(),
             out.join("sim-stats.json").to_string_lossy().into_owned(),
+            "--trace-out".into(),
+            out.join(SIM_TRACE).to_string_lossy().into_owned(),
+            "--truth-out".into(),
+            out.join(SCENE_TRUTH).to_string_lossy().into_owned(),
         ]);
         let mut commands = Vec::new();
         for (p, u) in [
@@ -513,9 +522,20 @@ impl SimCell {
         let end = Instant::now() + timeout;
         loop {
             let pid = i64::from(self.group.get(id).pid());
+            // A service the process is still creating cannot be opened yet (`HangsInCreation`,
+            // `IsBeingCreated`, …): not ready, try again, until the timeout.
             let found = match p {
                 CellProcess::CameraGrabber => {
-                    let svc = open_camera_frame(&node).map_err(ipc_err)?;
+                    let Ok(svc) = open_camera_frame(&node) else {
+                        if Instant::now() >= end {
+                            return Err(ReadyError::Timeout {
+                                what: what.into(),
+                                timeout,
+                            });
+                        }
+                        std::thread::sleep(Duration::from_millis(20));
+                        continue;
+                    };
                     let mut found = false;
                     svc.dynamic_config().list_publishers(|d| {
                         found |= d
@@ -527,7 +547,16 @@ impl SimCell {
                     found
                 }
                 _ => {
-                    let svc = open_planner_grasp(&node).map_err(ipc_err)?;
+                    let Ok(svc) = open_planner_grasp(&node) else {
+                        if Instant::now() >= end {
+                            return Err(ReadyError::Timeout {
+                                what: what.into(),
+                                timeout,
+                            });
+                        }
+                        std::thread::sleep(Duration::from_millis(20));
+                        continue;
+                    };
                     let mut found = false;
                     svc.dynamic_config().list_servers(|d| {
                         found |= d
@@ -625,6 +654,23 @@ impl SimCell {
     /// Where the cell's binaries are (the supervisor's too).
     pub fn bin_dir(&self) -> &Path {
         &self.bin_dir
+    }
+
+    /// The supervisor as its systemd unit starts it (`supervisor serve`, the unit's `ExecStart=`
+    /// with the cell's paths), attached to this cell.
+    pub fn supervisor_serve(&self) -> Result<ProcSpec, CellError> {
+        let (name, text) = unit::shipped::SUPERVISOR;
+        let u = UnitCommand::parse(name, text)?;
+        let subst = Substitutions {
+            bin_dir: self.bin_dir.clone(),
+            config: self.cell.path.clone(),
+            ipc_config: self.ipc_config.clone(),
+        };
+        let (exe, args) = u.resolve(&subst)?;
+        Ok(ProcSpec::new("supervisor", exe)
+            .args(args)
+            .env(PREFIX_ENV, &self.prefix)
+            .env(CONFIG_ENV, &self.ipc_config))
     }
 
     /// A process spec for another participant of this cell (the supervisor, a tool): `exe` from

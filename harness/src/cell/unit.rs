@@ -51,6 +51,11 @@ pub mod shipped {
         "tidyarm-planner.service",
         include_str!("../../../scripts/systemd/tidyarm-planner.service"),
     );
+    /// `scripts/systemd/tidyarm-supervisor.service`.
+    pub const SUPERVISOR: (&str, &str) = (
+        "tidyarm-supervisor.service",
+        include_str!("../../../scripts/systemd/tidyarm-supervisor.service"),
+    );
 }
 
 /// Why a unit's command line cannot be used.
