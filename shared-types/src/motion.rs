@@ -18,6 +18,10 @@ use iceoryx2::prelude::*;
 
 /// Knot capacity of one command (DESIGN.md §4.1 asks for at least 256).
 pub const MAX_KNOTS: usize = 256;
+/// Largest payload a command may declare, kg (the LBR4's rated payload).
+pub const MAX_PAYLOAD_KG: f64 = 7.0;
+/// Largest distance of a declared payload's centre of mass from the TCP, m.
+pub const MAX_PAYLOAD_COM_M: f64 = 0.5;
 
 /// Raw `kind` codes.
 pub mod kind_code {
@@ -169,7 +173,7 @@ pub struct LimitOverride {
 
 /// A `robot/motion` command (DESIGN.md §4.1).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tidyarm::v1::MotionCommand")]
+#[type_name("tidyarm::v2::MotionCommand")]
 #[repr(C)]
 pub struct MotionCommand {
     /// Command id, unique per sender; non-zero.
@@ -194,6 +198,13 @@ pub struct MotionCommand {
     pub guard: ForceGuard,
     /// Optional tighter limits.
     pub limits: LimitOverride,
+    /// Mass the gripper holds during this motion (its estimate), kg; 0 = nothing held. The
+    /// servo takes its weight out of the estimated external force before the force guard and
+    /// the contact monitor (`servo.collision_force_n`) look at it. 0 ..= [`MAX_PAYLOAD_KG`].
+    pub payload_kg: f64,
+    /// The payload's centre of mass in the tool (TCP) frame, m (for the joint torques its
+    /// weight causes); |c| ≤ [`MAX_PAYLOAD_COM_M`].
+    pub payload_com_tool_m: [f64; 3],
     /// Knots; only `..n_knots` are meaningful.
     pub knots: [Knot; MAX_KNOTS],
 }
@@ -212,6 +223,8 @@ impl Default for MotionCommand {
             _pad: 0,
             guard: ForceGuard::default(),
             limits: LimitOverride::default(),
+            payload_kg: 0.0,
+            payload_com_tool_m: [0.0; 3],
             knots: [Knot::default(); MAX_KNOTS],
         }
     }
@@ -309,6 +322,20 @@ impl MotionCommand {
         self.guard = guard;
         self
     }
+
+    /// Declares the payload held during this motion: its estimated mass (kg) and centre of mass
+    /// in the tool frame (m). The sender sets it on every `Trajectory` and `Append` that moves
+    /// with an object in the jaws.
+    pub fn with_payload(mut self, mass_kg: f64, com_tool_m: [f64; 3]) -> Self {
+        self.set_payload(mass_kg, com_tool_m);
+        self
+    }
+
+    /// [`with_payload`](Self::with_payload) in place.
+    pub fn set_payload(&mut self, mass_kg: f64, com_tool_m: [f64; 3]) {
+        self.payload_kg = mass_kg;
+        self.payload_com_tool_m = com_tool_m;
+    }
 }
 
 #[cfg(test)]
@@ -347,12 +374,26 @@ mod tests {
     }
 
     #[test]
+    fn payload_setter_fills_both_fields() {
+        let c = MotionCommand::trajectory(1, 0).with_payload(0.25, [0.0, 0.0, 0.03]);
+        assert_eq!(
+            (c.payload_kg, c.payload_com_tool_m),
+            (0.25, [0.0, 0.0, 0.03])
+        );
+        assert_eq!(MotionCommand::default().payload_kg, 0.0);
+    }
+
+    #[test]
     fn layout_has_no_implicit_padding() {
-        // 8 id + 4 kind + 4 n + 8 ref + 3*8 stamps + 4+4 + guard 24 + limits 8+112+8 + knots
+        // 8 id + 4 kind + 4 n + 8 ref + 3*8 stamps + 4+4 + guard 24 + limits 8+112+8
+        // + payload 8+24 + knots
         let knot = 8 + 3 * 7 * 8;
         assert_eq!(size_of::<Knot>(), knot);
         assert_eq!(size_of::<ForceGuard>(), 24);
         assert_eq!(size_of::<LimitOverride>(), 128);
-        assert_eq!(size_of::<MotionCommand>(), 56 + 24 + 128 + MAX_KNOTS * knot);
+        assert_eq!(
+            size_of::<MotionCommand>(),
+            56 + 24 + 128 + 32 + MAX_KNOTS * knot
+        );
     }
 }

@@ -59,11 +59,42 @@ pub mod stop_cause {
     pub const DRIVES_OFF: u32 = 9;
     /// A new `Trajectory` was rejected while nothing ran (no stop needed) — unused for stops.
     pub const REPLACED: u32 = 10;
+    /// An MSR field the servo uses was non-finite or out of range (`bad_msr_field` names it).
+    pub const BAD_MSR: u32 = 11;
+    /// Contact: the payload-compensated external TCP force above `servo.collision_force_n`, or
+    /// an external joint torque above `servo.collision_joint_torque_nm` (`collision_*` tell
+    /// which and where).
+    pub const COLLISION: u32 = 12;
+    /// The KRC's sequence counter jumped back and continued from there: a fresh FRI session
+    /// (aborted at once, like a lost command mode).
+    pub const SEQUENCE_RESET: u32 = 13;
+
+    /// snake_case name of a stop cause code.
+    pub fn name(code: u32) -> &'static str {
+        match code {
+            NONE => "none",
+            STOP_COMMAND => "stop_command",
+            HOLD_COMMAND => "hold_command",
+            EXPIRED => "expired",
+            QUALITY_BAD => "quality_bad",
+            GUARD => "guard",
+            STARVED => "starved",
+            QUALITY_UNACCEPTABLE => "quality_unacceptable",
+            MONITOR_MODE => "monitor_mode",
+            DRIVES_OFF => "drives_off",
+            REPLACED => "replaced",
+            BAD_MSR => "bad_msr",
+            COLLISION => "collision",
+            SEQUENCE_RESET => "sequence_reset",
+            _ => "unknown",
+        }
+    }
 }
 
 /// Latched fault bits (`faults`). `AckFaults` on `robot/stop` clears them all; a new accepted
 /// trajectory clears the motion-outcome bits (`COMMAND_EXPIRED`, `GUARD`, `QUALITY_BAD`) but never
-/// `STOP_REQUESTED`.
+/// `STOP_REQUESTED`. While one of [`fault::BLOCKING`] is latched every `Trajectory`/`Append` is
+/// rejected whole (`stop_latched` for `STOP_REQUESTED`, `fault_latched` for the others).
 pub mod fault {
     /// A command was rejected.
     pub const COMMAND_REJECTED: u32 = 1 << 0;
@@ -85,11 +116,100 @@ pub mod fault {
     pub const DRIVES: u32 = 1 << 8;
     /// A `Stop` arrived on `robot/stop`: new trajectories are rejected until `AckFaults`.
     pub const STOP_REQUESTED: u32 = 1 << 9;
+    /// An MSR field the servo uses was non-finite or out of range while moving (the motion
+    /// stopped smoothly, or its force guard tripped); new trajectories are rejected until
+    /// `AckFaults`.
+    pub const BAD_MSR: u32 = 1 << 10;
+    /// A contact stopped the motion (`stop_cause::COLLISION`); new trajectories are rejected
+    /// until `AckFaults`.
+    pub const COLLISION: u32 = 1 << 11;
+    /// The faults that block new trajectories until `AckFaults`.
+    pub const BLOCKING: u32 = STOP_REQUESTED | BAD_MSR | COLLISION;
+
+    /// snake_case names of the set bits, lowest first (for logs and reports).
+    pub fn names(bits: u32) -> impl Iterator<Item = &'static str> {
+        const NAMES: [&str; 12] = [
+            "command_rejected",
+            "command_expired",
+            "quality_bad",
+            "command_mode_lost",
+            "guard",
+            "safety_clamp",
+            "fri_timeout",
+            "queue_full",
+            "drives",
+            "stop_requested",
+            "bad_msr",
+            "collision",
+        ];
+        NAMES
+            .into_iter()
+            .enumerate()
+            .filter(move |(i, _)| bits & (1 << i) != 0)
+            .map(|(_, n)| n)
+    }
+}
+
+/// `bad_msr_field` codes: the MSR field a [`fault::BAD_MSR`] is about (the first one found).
+pub mod msr_field {
+    /// None.
+    pub const NONE: u32 = 0;
+    /// `intf.desiredCmdSampleTime`: not within ±10 % of `fri.period_s`.
+    pub const CMD_SAMPLE_TIME: u32 = 1;
+    /// `intf.state`: not one of OFF, MON, CMD.
+    pub const STATE: u32 = 2;
+    /// `intf.quality`: not one of UNACCEPTABLE .. PERFECT.
+    pub const QUALITY: u32 = 3;
+    /// `intf.timestamp`: not finite.
+    pub const TIMESTAMP: u32 = 4;
+    /// `data.msrJntPos`: not finite or outside the joint limits by more than the tolerance.
+    pub const MSR_JNT_POS: u32 = 5;
+    /// `data.cmdJntPos + cmdJntPosFriOffset`: not finite or outside the joint limits.
+    pub const CMD_JNT_POS: u32 = 6;
+    /// `data.msrCartPos`: not finite, not a rotation, or out of reach.
+    pub const MSR_CART_POS: u32 = 7;
+    /// `data.msrJntTrq`: not finite or above twice the joint's torque limit.
+    pub const MSR_JNT_TRQ: u32 = 8;
+    /// `data.estExtJntTrq`: not finite or above twice the joint's torque limit.
+    pub const EST_EXT_JNT_TRQ: u32 = 9;
+    /// `data.estExtTcpFT`: not finite or above the plausible range.
+    pub const EST_EXT_TCP_FT: u32 = 10;
+    /// `data.jacobian`: not finite or above the plausible range.
+    pub const JACOBIAN: u32 = 11;
+
+    /// The field's name as `fri-1x.md` §3 spells it.
+    pub fn name(code: u32) -> &'static str {
+        match code {
+            NONE => "none",
+            CMD_SAMPLE_TIME => "intf.desiredCmdSampleTime",
+            STATE => "intf.state",
+            QUALITY => "intf.quality",
+            TIMESTAMP => "intf.timestamp",
+            MSR_JNT_POS => "data.msrJntPos",
+            CMD_JNT_POS => "data.cmdJntPos+cmdJntPosFriOffset",
+            MSR_CART_POS => "data.msrCartPos",
+            MSR_JNT_TRQ => "data.msrJntTrq",
+            EST_EXT_JNT_TRQ => "data.estExtJntTrq",
+            EST_EXT_TCP_FT => "data.estExtTcpFT",
+            JACOBIAN => "data.jacobian",
+            _ => "unknown",
+        }
+    }
+}
+
+/// `collision_kind` codes.
+pub mod collision_kind {
+    /// No collision.
+    pub const NONE: u32 = 0;
+    /// The payload-compensated external TCP force (`collision_value` in N).
+    pub const TCP_FORCE: u32 = 1;
+    /// An external joint torque (`collision_joint`, `collision_value` in Nm).
+    pub const JOINT_TORQUE: u32 = 2;
 }
 
 /// Compact cycle statistics (since servo start).
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("tidyarm::v2::CycleStats")]
+#[type_name("tidyarm::v3::CycleStats")]
 #[repr(C)]
 pub struct CycleStats {
     /// Answered cycles.
@@ -128,11 +248,20 @@ pub struct CycleStats {
     /// Robot time of the cycle that last applied a `Stop` or `Hold` from `robot/stop`, ns
     /// (0 = none yet).
     pub last_stop_robot_time_ns: u64,
+    /// Commands lost on `robot/motion` before the servo saw them: gaps in the ids of each
+    /// publisher (a `MotionClient` numbers its commands +1 each; a new publisher starts afresh).
+    pub motion_drops: u64,
+    /// MSRs with a non-finite or out-of-range field the servo uses (`bad_msr_field`).
+    pub bad_msrs: u64,
+    /// KRC sequence counter resets (fresh FRI sessions) detected.
+    pub sequence_resets: u64,
+    /// FRI sessions: the controller's source port learnt from a first valid MSR.
+    pub fri_sessions: u64,
 }
 
 /// The `robot/state` payload.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("tidyarm::v2::RobotState")]
+#[type_name("tidyarm::v3::RobotState")]
 #[repr(C)]
 pub struct RobotState {
     /// Servo cycle counter (MSRs answered).
@@ -214,8 +343,28 @@ pub struct RobotState {
     pub guard_tcp_pos_m: [f64; 3],
     /// Guard force (the checked component) at the trigger, N.
     pub guard_force_n: f64,
-    /// Expiry of the running motion, robot time ns (0 = none).
+    /// Expiry of the running motion, robot time ns (0 = none); every lease is capped at
+    /// `servo.lease_max_s` from the robot time it arrived.
     pub valid_until_robot_time_ns: u64,
+    /// Payload of the active motion (`MotionCommand::payload_kg`), kg: its weight is taken out
+    /// of the external force before the force guard and the contact monitor look at it.
+    pub payload_kg: f64,
+    /// The external force the contact monitor watches: estExtTcpFT in the base frame minus the
+    /// payload's weight, N (magnitude).
+    pub contact_force_n: f64,
+    /// [`collision_kind`] of the last collision stop (0 = none since the last accepted
+    /// trajectory).
+    pub collision_kind: u32,
+    /// Joint whose external torque tripped the contact monitor (with `JOINT_TORQUE`).
+    pub collision_joint: u32,
+    /// The value that tripped it: N (`TCP_FORCE`) or Nm (`JOINT_TORQUE`).
+    pub collision_value: f64,
+    /// Measured TCP position at the collision (base frame), m.
+    pub collision_tcp_pos_m: [f64; 3],
+    /// [`msr_field`] code of the last MSR field found invalid (0 = none yet).
+    pub bad_msr_field: u32,
+    /// Explicit padding.
+    pub _pad: u32,
     /// Cycle statistics.
     pub stats: CycleStats,
 }
@@ -263,6 +412,14 @@ impl Default for RobotState {
             guard_tcp_pos_m: [0.0; 3],
             guard_force_n: 0.0,
             valid_until_robot_time_ns: 0,
+            payload_kg: 0.0,
+            contact_force_n: 0.0,
+            collision_kind: collision_kind::NONE,
+            collision_joint: 0,
+            collision_value: 0.0,
+            collision_tcp_pos_m: [0.0; 3],
+            bad_msr_field: msr_field::NONE,
+            _pad: 0,
             stats: CycleStats::default(),
         }
     }
@@ -291,6 +448,10 @@ impl RobotState {
     /// The reject reason, decoded.
     pub fn reject_reason(&self) -> Option<crate::trajectory::RejectReason> {
         crate::trajectory::RejectReason::from_code(self.reject_reason)
+    }
+    /// snake_case name of `stop_cause`.
+    pub fn stop_cause_name(&self) -> &'static str {
+        stop_cause::name(self.stop_cause)
     }
     /// snake_case name of `result`.
     pub fn result_name(&self) -> &'static str {

@@ -29,7 +29,10 @@
 use crate::kinematics::{
     JOINTS, JointVector, Lbr4, Q_MAX_RAD, Q_MIN_RAD, QD_MAX_RADPS, QDD_MAX_RADPS2,
 };
-use crate::motion::{Knot, LimitOverride, MAX_KNOTS, MotionCommand, guard_axis, guard_frame};
+use crate::motion::{
+    Knot, LimitOverride, MAX_KNOTS, MAX_PAYLOAD_COM_M, MAX_PAYLOAD_KG, MotionCommand, guard_axis,
+    guard_frame,
+};
 
 /// Longest trajectory a single command may describe, s (bounds the validation work).
 pub const MAX_DURATION_S: f64 = 600.0;
@@ -238,11 +241,16 @@ pub enum RejectReason {
     BadId = 16,
     /// A `Stop` from `robot/stop` is latched: nothing moves until an `AckFaults`.
     StopLatched = 17,
+    /// The declared payload is non-finite, negative, above `MAX_PAYLOAD_KG` or its centre of
+    /// mass farther than `MAX_PAYLOAD_COM_M` from the TCP.
+    BadPayload = 18,
+    /// A `COLLISION` or `BAD_MSR` fault is latched: nothing moves until an `AckFaults`.
+    FaultLatched = 19,
 }
 
 impl RejectReason {
     /// Every reason, for tables and tests.
-    pub const ALL: [RejectReason; 17] = [
+    pub const ALL: [RejectReason; 19] = [
         Self::UnknownKind,
         Self::TooFewKnots,
         Self::TooManyKnots,
@@ -260,6 +268,8 @@ impl RejectReason {
         Self::BadGuard,
         Self::BadId,
         Self::StopLatched,
+        Self::BadPayload,
+        Self::FaultLatched,
     ];
     /// Wire code.
     pub fn code(self) -> u32 {
@@ -289,6 +299,8 @@ impl RejectReason {
             Self::BadGuard => "bad_guard",
             Self::BadId => "bad_id",
             Self::StopLatched => "stop_latched",
+            Self::BadPayload => "bad_payload",
+            Self::FaultLatched => "fault_latched",
         }
     }
 }
@@ -393,6 +405,28 @@ pub fn validate_guard(cmd: &MotionCommand) -> Result<(), Rejection> {
     Ok(())
 }
 
+/// Checks the command's declared payload.
+pub fn validate_payload(cmd: &MotionCommand) -> Result<(), Rejection> {
+    let m = cmd.payload_kg;
+    let c = &cmd.payload_com_tool_m;
+    if !m.is_finite() || c.iter().any(|v| !v.is_finite()) {
+        return Err(Rejection::new(RejectReason::NonFinite));
+    }
+    let mut r = Rejection::new(RejectReason::BadPayload);
+    if !(0.0..=MAX_PAYLOAD_KG).contains(&m) {
+        r.value = m;
+        r.limit = MAX_PAYLOAD_KG;
+        return Err(r);
+    }
+    let d = (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+    if d > MAX_PAYLOAD_COM_M {
+        r.value = d;
+        r.limit = MAX_PAYLOAD_COM_M;
+        return Err(r);
+    }
+    Ok(())
+}
+
 /// Validates everything that depends on the command alone, sampling the interpolated trajectory
 /// at every cycle of `period_s` (and at every knot). `limits` are tightened by the command's
 /// optional override here.
@@ -419,6 +453,7 @@ pub fn validate_shape(
         return Err(Rejection::new(RejectReason::TooFewKnots));
     }
     validate_guard(cmd)?;
+    validate_payload(cmd)?;
     let lo = &cmd.limits;
     if lo.enabled != 0
         && !(lo
@@ -759,6 +794,15 @@ mod tests {
         let mut c = two_knot(0.2, 3.0);
         c.id = 0;
         assert_eq!(reason(&c), Some(RejectReason::BadId));
+
+        let c = two_knot(0.2, 3.0).with_payload(0.3, [0.0, 0.0, 0.02]);
+        assert_eq!(reason(&c), None);
+        for (m, com) in [(-0.1, [0.0; 3]), (8.0, [0.0; 3]), (0.3, [0.0, 0.0, 0.6])] {
+            let c = two_knot(0.2, 3.0).with_payload(m, com);
+            assert_eq!(reason(&c), Some(RejectReason::BadPayload), "{m} {com:?}");
+        }
+        let c = two_knot(0.2, 3.0).with_payload(f64::NAN, [0.0; 3]);
+        assert_eq!(reason(&c), Some(RejectReason::NonFinite));
 
         let c = MotionCommand::stop(3);
         assert_eq!(reason(&c), Some(RejectReason::UnknownKind));

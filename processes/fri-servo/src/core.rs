@@ -19,14 +19,30 @@
 //!   latch. `AckFaults` clears every latched fault bit; it is the only thing that does (an
 //!   accepted trajectory clears just the outcome bits of the previous motion: expired, guard,
 //!   quality BAD). A `Stop` and an `AckFaults` in the same cycle leave the stop latched.
+//! * **Input fails closed** ([`crate::input`]): an MSR with a non-finite or out-of-range field the
+//!   servo uses (the period too: ±10 % of `fri.period_s`) changes no mode and no measurement; a
+//!   running motion stops smoothly (`BAD_MSR`), a guarded one trips its guard. The TCP speed
+//!   override never runs on such an MSR (the stop follows the validated path).
+//! * **Contact monitor** on every motion: the external TCP force and joint torques minus the
+//!   declared payload's (`MotionCommand::payload_kg`) above `servo.collision_force_n` /
+//!   `collision_joint_torque_nm` stop the motion with the guard deceleration (`COLLISION`). The
+//!   force guard looks at the same payload-compensated force.
+//! * `BAD_MSR` and `COLLISION` latch like `STOP_REQUESTED`: trajectories are rejected
+//!   (`FaultLatched`) until `AckFaults`. Every lease is capped at `servo.lease_max_s` from the
+//!   robot time the command arrived.
+//! * A KRC sequence counter that jumps back and continues from there for [`RESET_RUN`] MSRs (or
+//!   leaps ahead by [`RESET_JUMP`]) is a fresh session: the motion is aborted as for a lost
+//!   command mode.
 //! * A final filter clamps every commanded position into the limits minus the margin and every
 //!   step to the velocity limit (and latches `SAFETY_CLAMP` if it ever had to).
 //!
-//! [`ServoCore::cycle`] reads as its steps: sequence check → take the measurement → command or
-//! mirror → stop requests and commands → advance the motion → safety filter → CMD → state.
+//! [`ServoCore::cycle`] reads as its steps: sequence check → input check → take the measurement
+//! → contact forces → command or mirror → stop requests and commands → watch the motion (input,
+//! guard, contact) → advance the motion → safety filter → CMD → state.
 
 #![allow(clippy::needless_range_loop)] // joint-indexed loops over several arrays read clearer
 
+use crate::input::{self, InputLimits};
 use crate::krl;
 use rt_config::{ControlMode, KrlConvention};
 use shared_types::fri::{
@@ -35,7 +51,9 @@ use shared_types::fri::{
 };
 use shared_types::kinematics::{JOINTS, JointVector, Lbr4};
 use shared_types::motion::{Knot, MAX_KNOTS, MotionCommand, MotionKind, guard_axis, guard_frame};
-use shared_types::state::{RobotState, fault, motion_result, servo_mode, stop_cause};
+use shared_types::state::{
+    RobotState, collision_kind, fault, motion_result, servo_mode, stop_cause,
+};
 use shared_types::stop::StopKind;
 use shared_types::trajectory::{RejectReason, StartState, TrajectoryLimits, check_start, sample};
 
@@ -47,6 +65,11 @@ const COMMANDS_PER_CYCLE: usize = 4;
 const LOOKAHEAD_S: [f64; 4] = [0.0, 0.05, 0.1, 0.2];
 /// Velocity below which a trajectory end counts as "at rest", rad/s.
 const REST_RADPS: f64 = 1e-6;
+/// Consecutive MSRs continuing a sequence behind the current one that make it a reset.
+pub const RESET_RUN: u32 = 3;
+/// A forward jump of the sequence counter this large is a reset too (a lost stretch this long
+/// would have cost the session anyway).
+pub const RESET_JUMP: i16 = 1000;
 
 /// An entry of the helper → RT ring: the command and the helper's shape verdict.
 #[derive(Clone, Copy, Default)]
@@ -162,8 +185,16 @@ pub struct ServoParams {
     /// estExtTcpFT is in the tool frame (else base frame).
     pub ext_wrench_in_tool: bool,
     /// The arm with the cell's tool: TCP speed of trajectory samples ahead of the measured
-    /// state, where the measured Jacobian no longer applies.
+    /// state, where the measured Jacobian no longer applies, and the payload's joint torques.
     pub kin: Lbr4,
+    /// Contact monitor: payload-compensated external TCP force limit, N.
+    pub collision_force_n: f64,
+    /// Contact monitor: payload-compensated external joint torque limits, Nm.
+    pub collision_joint_torque_nm: JointVector,
+    /// Longest lease granted, ns of robot time.
+    pub lease_max_ns: u64,
+    /// Gravity in the base frame, m/s² (the payload's weight is `payload_kg` times this).
+    pub g_base_mps2: [f64; 3],
 }
 
 impl ServoParams {
@@ -190,8 +221,49 @@ impl ServoParams {
             request_command_mode: s.request_command_mode,
             ext_wrench_in_tool: s.ext_wrench_frame == rt_config::WrenchFrame::Tool,
             kin: cfg.arm(),
+            collision_force_n: s.collision_force_n,
+            collision_joint_torque_nm: s.collision_joint_torque_nm,
+            lease_max_ns: (s.lease_max_s * 1e9).round() as u64,
+            g_base_mps2: {
+                let g = cfg.cell.t_world_base.isometry().rotation.inverse()
+                    * nalgebra::Vector3::new(0.0, 0.0, -9.81);
+                [g.x, g.y, g.z]
+            },
         }
     }
+
+    fn input_limits(&self) -> InputLimits {
+        InputLimits {
+            period_s: self.default_period_s,
+        }
+    }
+}
+
+/// The external load of one cycle, payload-compensated (what the guard and the contact monitor
+/// look at).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Contact {
+    /// External TCP force minus the payload's weight, tool frame, N.
+    f_tool: [f64; 3],
+    /// ... in the base frame, N.
+    f_base: [f64; 3],
+    /// External joint torques minus the payload's, Nm.
+    tau_nm: JointVector,
+}
+
+/// The sequence counter's verdict on an MSR.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Sequence {
+    /// The next MSR, `elapsed` periods after the previous one (lost MSRs still cost time).
+    Next { elapsed: u64 },
+    /// A duplicate or late MSR.
+    Stale,
+    /// A fresh session's counter.
+    Reset,
+}
+
+fn norm3(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -234,6 +306,10 @@ pub struct ServoCore {
     shutting_down: bool,
     send_seq: u16,
     last_msr_seq: Option<u16>,
+    /// A run of MSRs behind the current sequence: its newest counter and length.
+    reset_candidate: Option<(u16, u32)>,
+    /// The declared payload of the active (or last) motion: kg, centre in the tool frame, m.
+    payload: (f64, [f64; 3]),
     state: RobotState,
     cmd: Cmd,
 }
@@ -250,6 +326,8 @@ fn copy_command(dst: &mut MotionCommand, src: &MotionCommand) {
     dst.has_qdd = src.has_qdd;
     dst.guard = src.guard;
     dst.limits = src.limits;
+    dst.payload_kg = src.payload_kg;
+    dst.payload_com_tool_m = src.payload_com_tool_m;
     dst.knots[..n].copy_from_slice(&src.knots[..n]);
 }
 
@@ -282,6 +360,8 @@ impl ServoCore {
             shutting_down: false,
             send_seq: 0,
             last_msr_seq: None,
+            reset_candidate: None,
+            payload: (0.0, [0.0; 3]),
             state,
             cmd: Cmd::default(),
         }
@@ -341,14 +421,20 @@ impl ServoCore {
         }
     }
 
+    /// A smooth stop with the stop deceleration, or the guard's (`guard`: it then ends as
+    /// `GUARD_TRIGGERED`).
     fn begin_stop(&mut self, cause: u32, guard: bool) {
+        let decel = if guard {
+            self.p.guard_decel_radps2
+        } else {
+            self.p.stop_decel_radps2
+        };
+        self.begin_stop_with(cause, guard, decel);
+    }
+
+    fn begin_stop_with(&mut self, cause: u32, guard: bool, decel: JointVector) {
         match self.phase {
             Phase::Running => {
-                let decel = if guard {
-                    self.p.guard_decel_radps2
-                } else {
-                    self.p.stop_decel_radps2
-                };
                 self.phase = Phase::Stopping {
                     cause,
                     guard,
@@ -402,23 +488,29 @@ impl ServoCore {
         self.scale = 1.0;
         self.hint = 0;
         self.phase = Phase::Running;
+        let lease = self.capped_lease(qc.cmd.valid_until_robot_time_ns);
         let c = &self.slots[slot];
         self.chain_end = c.knots()[c.knots().len() - 1];
+        self.payload = (c.payload_kg, c.payload_com_tool_m);
         self.state.active_id = c.id;
         self.state.chain_last_id = c.id;
         self.state.result = motion_result::RUNNING;
         self.state.result_id = c.id;
         self.state.stop_cause = stop_cause::NONE;
         self.state.guard_triggered = 0;
+        self.state.collision_kind = collision_kind::NONE;
         self.state.valid_until_robot_time_ns = if as_append {
-            self.state
-                .valid_until_robot_time_ns
-                .max(c.valid_until_robot_time_ns)
+            self.state.valid_until_robot_time_ns.max(lease)
         } else {
-            c.valid_until_robot_time_ns
+            lease
         };
         self.state.traj_duration_s = c.duration_s();
         self.state.faults &= !(fault::COMMAND_EXPIRED | fault::GUARD | fault::QUALITY_BAD);
+    }
+
+    /// A lease capped at `lease_max` from now.
+    fn capped_lease(&self, valid_until_ns: u64) -> u64 {
+        valid_until_ns.min(self.state.robot_time_ns.saturating_add(self.p.lease_max_ns))
     }
 
     fn in_chain(&self, id: u64) -> bool {
@@ -426,9 +518,17 @@ impl ServoCore {
             .any(|i| self.slots[self.chain[(self.chain_head + i) % self.chain.len()]].id == id)
     }
 
-    /// True while a `Stop` from `robot/stop` is latched (until `AckFaults`).
-    fn stop_latched(&self) -> bool {
-        self.state.faults & fault::STOP_REQUESTED != 0
+    /// The reason a blocking fault rejects trajectories now, if one is latched (until
+    /// `AckFaults`).
+    fn latched_block(&self) -> Option<RejectReason> {
+        let f = self.state.faults;
+        if f & fault::STOP_REQUESTED != 0 {
+            Some(RejectReason::StopLatched)
+        } else if f & fault::BLOCKING != 0 {
+            Some(RejectReason::FaultLatched)
+        } else {
+            None
+        }
     }
 
     /// Applies the `robot/stop` requests that arrived since the last take: `AckFaults` first,
@@ -492,10 +592,9 @@ impl ServoCore {
             Ok(MotionKind::Stop) => self.begin_stop(stop_cause::STOP_COMMAND, false),
             Ok(MotionKind::KeepAlive { id: motion }) => {
                 if self.phase == Phase::Running && self.in_chain(motion) {
-                    self.state.valid_until_robot_time_ns = self
-                        .state
-                        .valid_until_robot_time_ns
-                        .max(qc.cmd.valid_until_robot_time_ns);
+                    let lease = self.capped_lease(qc.cmd.valid_until_robot_time_ns);
+                    self.state.valid_until_robot_time_ns =
+                        self.state.valid_until_robot_time_ns.max(lease);
                 }
             }
         }
@@ -504,8 +603,8 @@ impl ServoCore {
 
     /// The checks every command with knots passes before its start is looked at.
     fn admission(&self, qc: &QueuedCommand, accepting: bool) -> Result<(), RejectReason> {
-        if self.stop_latched() {
-            return Err(RejectReason::StopLatched);
+        if let Some(r) = self.latched_block() {
+            return Err(r);
         }
         if let Some(r) = RejectReason::from_code(qc.shape) {
             return Err(r);
@@ -579,13 +678,11 @@ impl ServoCore {
         let pos = (self.chain_head + self.chain_len) % self.chain.len();
         self.chain[pos] = slot;
         self.chain_len += 1;
+        let lease = self.capped_lease(qc.cmd.valid_until_robot_time_ns);
         let c = &self.slots[slot];
         self.chain_end = c.knots()[c.knots().len() - 1];
         self.state.chain_last_id = c.id;
-        self.state.valid_until_robot_time_ns = self
-            .state
-            .valid_until_robot_time_ns
-            .max(c.valid_until_robot_time_ns);
+        self.state.valid_until_robot_time_ns = self.state.valid_until_robot_time_ns.max(lease);
     }
 
     /// Linear TCP speed of joint velocity `qd` by the MSR's Jacobian (rows X, Y, Z first).
@@ -622,26 +719,171 @@ impl ServoCore {
         }
     }
 
-    fn guard_value(&self, f_tool: &[f64; 3], f_base: &[f64; 3]) -> Option<f64> {
+    /// The external load of an MSR that passed the input check, also into the state.
+    fn contact_of(&mut self, msr: &Msr) -> Contact {
+        let (f_tool, f_base) = Self::ext_force(msr, self.p.ext_wrench_in_tool);
+        let c = self.contact(msr, &f_tool, &f_base);
+        self.state.ext_force_base_n = f_base;
+        self.state.contact_force_n = norm3(&c.f_base);
+        c
+    }
+
+    /// The cycle's load as the guard and the contact monitor see it: the external TCP force and
+    /// joint torques minus those of the declared payload's weight.
+    fn contact(&self, msr: &Msr, f_tool: &[f64; 3], f_base: &[f64; 3]) -> Contact {
+        let (mass, com_tool) = self.payload;
+        let w = self.p.g_base_mps2.map(|g| g * mass);
+        let m = &msr.data.msr_cart_pos; // rotation base ← tool in its 3×3 part
+        let mut c = Contact::default();
+        for i in 0..3 {
+            c.f_base[i] = f_base[i] - w[i];
+            let w_tool: f64 = (0..3).map(|r| m[r * 4 + i] as f64 * w[r]).sum();
+            c.f_tool[i] = f_tool[i] - w_tool;
+        }
+        for j in 0..JOINTS {
+            c.tau_nm[j] = msr.data.est_ext_jnt_trq[j] as f64;
+        }
+        if mass > 0.0 {
+            // τ = Jᵀ·[W; r × W] with the weight W at the payload's centre r (from the TCP)
+            let r: [f64; 3] =
+                std::array::from_fn(|i| (0..3).map(|k| m[i * 4 + k] as f64 * com_tool[k]).sum());
+            let moment = [
+                r[1] * w[2] - r[2] * w[1],
+                r[2] * w[0] - r[0] * w[2],
+                r[0] * w[1] - r[1] * w[0],
+            ];
+            let q: JointVector = std::array::from_fn(|j| msr.data.msr_jnt_pos[j] as f64);
+            let jac = self.p.kin.jacobian_tool(&q);
+            for j in 0..JOINTS {
+                let mut t = 0.0;
+                for k in 0..3 {
+                    t += jac[(k, j)] * w[k] + jac[(k + 3, j)] * moment[k];
+                }
+                c.tau_nm[j] -= t;
+            }
+        }
+        c
+    }
+
+    /// The guarded component of the contact force, when the active motion has a guard.
+    fn guard_value(&self, c: &Contact) -> Option<f64> {
         let g = &self.active().guard;
         if g.enabled == 0 {
             return None;
         }
         let f = if g.frame == guard_frame::TOOL {
-            f_tool
+            &c.f_tool
         } else {
-            f_base
+            &c.f_base
         };
         let v = match g.axis {
             guard_axis::X => f[0].abs(),
             guard_axis::Y => f[1].abs(),
             guard_axis::Z => f[2].abs(),
-            _ => (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt(),
+            _ => norm3(f),
         };
         Some(v)
     }
 
-    fn advance(&mut self, msr: &Msr, period: f64, f_tool: &[f64; 3], f_base: &[f64; 3]) {
+    fn guarded(&self) -> bool {
+        self.phase == Phase::Running && self.active().guard.enabled != 0
+    }
+
+    /// Trips the guard: reports where (the last good measurement) and stops with the guard
+    /// deceleration.
+    fn trip_guard(&mut self, force_n: f64) {
+        self.state.guard_triggered = 1;
+        self.state.guard_force_n = force_n;
+        self.state.guard_q_rad = self.state.q_msr_rad;
+        self.state.guard_tcp_pos_m = self.state.tcp_msr_pos_m();
+        self.state.faults |= fault::GUARD;
+        self.begin_stop(stop_cause::GUARD, true);
+    }
+
+    /// The force guard of a running guarded motion (a force that is not below the threshold
+    /// trips it; NaN never reads as below).
+    fn check_guard(&mut self, c: &Contact) {
+        if !self.guarded() {
+            return;
+        }
+        if let Some(v) = self.guard_value(c)
+            && !(v < self.active().guard.threshold_n)
+        {
+            self.trip_guard(v);
+        }
+    }
+
+    /// A motion whose lease ran out stops smoothly.
+    fn check_expiry(&mut self) {
+        if self.phase == Phase::Running
+            && self.state.robot_time_ns > self.state.valid_until_robot_time_ns
+        {
+            self.state.faults |= fault::COMMAND_EXPIRED;
+            self.begin_stop(stop_cause::EXPIRED, false);
+        }
+    }
+
+    /// An MSR the input check refused, while moving: the guard of a guarded motion trips (its
+    /// force is unknown), any other motion stops smoothly; `BAD_MSR` latches either way.
+    fn on_bad_msr(&mut self) {
+        if !self.moving() {
+            return;
+        }
+        self.state.faults |= fault::BAD_MSR;
+        if self.guarded() {
+            self.trip_guard(f64::NAN);
+        } else {
+            self.begin_stop(stop_cause::BAD_MSR, false);
+        }
+    }
+
+    /// The contact monitor of every motion (running or stopping): a payload-compensated external
+    /// TCP force above `collision_force_n`, or a joint torque above its limit, stops with the
+    /// guard deceleration and latches `COLLISION`. Once per motion; a guard that already tripped
+    /// owns its stop.
+    fn watch_contact(&mut self, msr: &Msr, c: &Contact) {
+        if !self.moving() || self.state.collision_kind != collision_kind::NONE {
+            return;
+        }
+        if let Phase::Stopping { guard: true, .. } = self.phase {
+            return;
+        }
+        let f = norm3(&c.f_base);
+        let hit = if !(f <= self.p.collision_force_n) {
+            Some((collision_kind::TCP_FORCE, 0, f))
+        } else {
+            (0..JOINTS)
+                .find(|&j| !(c.tau_nm[j].abs() <= self.p.collision_joint_torque_nm[j]))
+                .map(|j| (collision_kind::JOINT_TORQUE, j as u32, c.tau_nm[j].abs()))
+        };
+        let Some((kind, joint, value)) = hit else {
+            return;
+        };
+        let m = &msr.data.msr_cart_pos;
+        self.state.collision_kind = kind;
+        self.state.collision_joint = joint;
+        self.state.collision_value = value;
+        self.state.collision_tcp_pos_m = [m[3] as f64, m[7] as f64, m[11] as f64];
+        self.state.faults |= fault::COLLISION;
+        match self.phase {
+            Phase::Running => {
+                self.begin_stop_with(stop_cause::COLLISION, false, self.p.guard_decel_radps2)
+            }
+            Phase::Stopping { decel, .. } => {
+                // already stopping for another reason: as hard as a guard stop from here on
+                let decel = std::array::from_fn(|j| decel[j].max(self.p.guard_decel_radps2[j]));
+                self.phase = Phase::Stopping {
+                    cause: stop_cause::COLLISION,
+                    guard: false,
+                    decel,
+                };
+                self.state.stop_cause = stop_cause::COLLISION;
+            }
+            Phase::Braking { .. } | Phase::Idle => {}
+        }
+    }
+
+    fn advance(&mut self, msr: &Msr, period: f64) {
         match self.phase {
             Phase::Idle => {
                 self.qd_cmd = [0.0; JOINTS];
@@ -662,7 +904,7 @@ impl ServoCore {
                     self.finish_stop(cause, false);
                 }
             }
-            Phase::Running | Phase::Stopping { .. } => self.follow(msr, period, f_tool, f_base),
+            Phase::Running | Phase::Stopping { .. } => self.follow(msr, period),
         }
     }
 
@@ -681,26 +923,10 @@ impl ServoCore {
         self.scale = 1.0;
     }
 
-    fn follow(&mut self, msr: &Msr, period: f64, f_tool: &[f64; 3], f_base: &[f64; 3]) {
-        let now = self.state.robot_time_ns;
-        if self.phase == Phase::Running {
-            if let Some(v) = self.guard_value(f_tool, f_base)
-                && v >= self.active().guard.threshold_n
-            {
-                self.state.guard_triggered = 1;
-                self.state.guard_force_n = v;
-                for j in 0..JOINTS {
-                    self.state.guard_q_rad[j] = msr.data.msr_jnt_pos[j] as f64;
-                }
-                let m = &msr.data.msr_cart_pos;
-                self.state.guard_tcp_pos_m = [m[3] as f64, m[7] as f64, m[11] as f64];
-                self.state.faults |= fault::GUARD;
-                self.begin_stop(stop_cause::GUARD, true);
-            } else if now > self.state.valid_until_robot_time_ns {
-                self.state.faults |= fault::COMMAND_EXPIRED;
-                self.begin_stop(stop_cause::EXPIRED, false);
-            }
-        }
+    /// Follows the active trajectory one period: the TCP speed override while running (from
+    /// the MSR's Jacobian: only ever called with an MSR that passed the input check while
+    /// running, since a refused one stops the motion first), the scale ramp while stopping.
+    fn follow(&mut self, msr: &Msr, period: f64) {
         let quintic = self.active().has_qdd != 0;
         let here = {
             let knots = self.active().knots();
@@ -777,6 +1003,7 @@ impl ServoCore {
                 self.hint = 0;
                 let c = self.active();
                 let (id, d) = (c.id, c.duration_s());
+                self.payload = (c.payload_kg, c.payload_com_tool_m);
                 self.state.active_id = id;
                 self.state.result_id = id;
                 self.state.traj_duration_s = d;
@@ -852,56 +1079,86 @@ impl ServoCore {
         stops: &mut impl StopSource,
         commands: &mut impl CommandSource,
     ) -> &Cmd {
-        let period = Self::period_of(msr, self.p.default_period_s);
-        let Some(elapsed) = self.check_sequence(msr) else {
-            return self.repeat_last_cmd(msr);
+        let elapsed = match self.check_sequence(msr) {
+            Sequence::Stale => return self.repeat_last_cmd(msr),
+            Sequence::Reset => {
+                self.on_sequence_reset();
+                1
+            }
+            Sequence::Next { elapsed } => elapsed,
         };
+        let input = input::check_msr(msr, &self.p.input_limits());
+        let period =
+            input::period_of(msr, self.p.default_period_s).unwrap_or(self.p.default_period_s);
         let step_period = period * elapsed as f64;
-        let krc_cmd = self.take_measurement(msr, wall_ns, period, step_period);
-        let (f_tool, f_base) = Self::ext_force(msr, self.p.ext_wrench_in_tool);
-        self.state.ext_force_base_n = f_base;
-        let commanding = self.update_mode(msr, &krc_cmd);
+        let krc_cmd = self.take_measurement(msr, wall_ns, period, step_period, input);
+        let commanding = self.update_mode(msr, &krc_cmd, input.is_ok());
         let accepting = commanding
+            && input.is_ok()
             && !self.bad_latch
             && !self.shutting_down
             && msr.intf.quality >= FRI_QUALITY_OK;
         self.take_commands(stops, commands, accepting);
+        // (after the commands: a motion accepted now declares the payload to compensate)
+        let contact = input.is_ok().then(|| self.contact_of(msr));
         if commanding {
-            self.run_motion(msr, step_period, &f_tool, &f_base);
+            self.run_motion(msr, step_period, contact.as_ref());
         }
         let q_out = self.safety_filter(commanding, step_period);
         self.write_cmd(msr, &q_out);
-        self.finish_state(msr, q_out);
+        self.finish_state(msr, q_out, input.is_ok());
         &self.cmd
     }
 
-    /// The MSR's period (desiredCmdSampleTime), or the configured one if it is implausible.
-    fn period_of(msr: &Msr, default_s: f64) -> f64 {
-        let period = msr.intf.desired_cmd_sample_time as f64;
-        if period.is_finite() && (0.0005..=0.2).contains(&period) {
-            period
-        } else {
-            default_s
+    /// Sequence counter: stale for a duplicate or late (reordered) MSR, else the periods that
+    /// passed (lost MSRs still cost robot time: the KRC extrapolated our command meanwhile). A
+    /// counter behind ours that continues from there for [`RESET_RUN`] MSRs, or one that leaps
+    /// [`RESET_JUMP`] ahead, is a fresh session.
+    fn check_sequence(&mut self, msr: &Msr) -> Sequence {
+        let seq = msr.head.send_seq_count;
+        let Some(prev) = self.last_msr_seq else {
+            self.last_msr_seq = Some(seq);
+            return Sequence::Next { elapsed: 1 };
+        };
+        let d = seq.wrapping_sub(prev) as i16;
+        if d >= RESET_JUMP {
+            self.reset_candidate = None;
+            self.last_msr_seq = Some(seq);
+            return Sequence::Reset;
         }
-    }
-
-    /// Sequence counter: `None` for a duplicate or late (reordered) MSR, else the periods that
-    /// passed (lost MSRs still cost robot time: the KRC extrapolated our command meanwhile).
-    fn check_sequence(&mut self, msr: &Msr) -> Option<u64> {
-        let mut elapsed = 1u64;
-        if let Some(prev) = self.last_msr_seq {
-            let d = msr.head.send_seq_count.wrapping_sub(prev) as i16;
-            if d <= 0 && d > -1000 {
-                self.state.stats.stale_msrs += 1;
-                return None;
-            }
+        if d > 0 {
+            self.reset_candidate = None;
+            self.last_msr_seq = Some(seq);
             if d > 1 {
                 self.state.stats.msr_gaps += 1;
-                elapsed = (d as u64).min(10);
             }
+            return Sequence::Next {
+                elapsed: (d as u64).min(10),
+            };
         }
-        self.last_msr_seq = Some(msr.head.send_seq_count);
-        Some(elapsed)
+        if d < 0 {
+            // behind us: a late MSR, or the first ones of a counter that started again
+            let run = match self.reset_candidate {
+                Some((last, n)) if seq == last.wrapping_add(1) => n + 1,
+                _ => 1,
+            };
+            if run >= RESET_RUN {
+                self.reset_candidate = None;
+                self.last_msr_seq = Some(seq);
+                return Sequence::Reset;
+            }
+            self.reset_candidate = Some((seq, run));
+        }
+        self.state.stats.stale_msrs += 1;
+        Sequence::Stale
+    }
+
+    /// A fresh FRI session: whatever moved is aborted (the KRC's session, and with it our time
+    /// base, changed), and command mode is entered again only from the KRC's own command.
+    fn on_sequence_reset(&mut self) {
+        self.state.stats.sequence_resets += 1;
+        self.abort(stop_cause::SEQUENCE_RESET);
+        self.state.servo_mode = servo_mode::MIRROR;
     }
 
     /// A stale MSR is answered with the last command unchanged.
@@ -912,20 +1169,28 @@ impl ServoCore {
         &self.cmd
     }
 
-    /// Advances robot time and copies the MSR's measurements into the state; returns the KRC's
-    /// own command (cmdJntPos + cmdJntPosFriOffset).
+    /// Advances robot time and copies the MSR into the state; returns the KRC's own command
+    /// (cmdJntPos + cmdJntPosFriOffset). An MSR the input check refused changes only the
+    /// counters and `bad_msr_field`: the state keeps the last good measurement, and the KRC's
+    /// command is the last one mirrored.
     fn take_measurement(
         &mut self,
         msr: &Msr,
         wall_ns: u64,
         period: f64,
         step_period: f64,
+        input: Result<(), u32>,
     ) -> JointVector {
         let st = &mut self.state;
         st.cycle += 1;
         st.robot_time_ns += (step_period * 1e9).round() as u64;
         st.wall_time_ns = wall_ns;
         st.period_s = period;
+        if let Err(field) = input {
+            st.stats.bad_msrs += 1;
+            st.bad_msr_field = field;
+            return st.q_krc_cmd_rad;
+        }
         st.krc_timestamp_s = msr.intf.timestamp as f64;
         st.fri_state = msr.intf.state as u32;
         st.fri_quality = msr.intf.quality as u32;
@@ -949,8 +1214,16 @@ impl ServoCore {
     }
 
     /// Command or mirror: leaves command mode at once when the KRC no longer allows it (the KRC
-    /// owns that stop), enters it when allowed; returns true while commanding.
-    fn update_mode(&mut self, msr: &Msr, krc_cmd: &JointVector) -> bool {
+    /// owns that stop), enters it when allowed; returns true while commanding. An MSR the input
+    /// check refused decides nothing: the mode stays (a running motion then stops smoothly).
+    fn update_mode(&mut self, msr: &Msr, krc_cmd: &JointVector, input_ok: bool) -> bool {
+        if !input_ok {
+            if self.state.servo_mode == servo_mode::WAITING {
+                self.state.servo_mode = servo_mode::MIRROR;
+                self.q_cmd = *krc_cmd;
+            }
+            return self.state.servo_mode == servo_mode::COMMAND;
+        }
         let quality = msr.intf.quality;
         let drives_ok = msr.robot.power != 0 && msr.robot.error == 0;
         let in_cmd = msr.intf.state == FRI_STATE_CMD;
@@ -983,16 +1256,26 @@ impl ServoCore {
         self.state.servo_mode == servo_mode::COMMAND
     }
 
-    /// Quality BAD stops smoothly (then mirrors until quality is OK again); advances the motion.
-    fn run_motion(&mut self, msr: &Msr, step_period: f64, f_tool: &[f64; 3], f_base: &[f64; 3]) {
-        if msr.intf.quality == FRI_QUALITY_BAD {
-            if self.moving() && !self.bad_latch {
-                self.state.faults |= fault::QUALITY_BAD;
+    /// Watches the motion, then advances it: an MSR the input check refused or quality BAD stop
+    /// smoothly (BAD then mirrors until quality is OK again); the guard and the contact monitor
+    /// look at the payload-compensated load; an expired lease stops.
+    fn run_motion(&mut self, msr: &Msr, step_period: f64, contact: Option<&Contact>) {
+        match contact {
+            None => self.on_bad_msr(),
+            Some(c) => {
+                if msr.intf.quality == FRI_QUALITY_BAD {
+                    if self.moving() && !self.bad_latch {
+                        self.state.faults |= fault::QUALITY_BAD;
+                    }
+                    self.bad_latch = true;
+                    self.begin_stop(stop_cause::QUALITY_BAD, false);
+                }
+                self.check_guard(c);
+                self.watch_contact(msr, c);
             }
-            self.bad_latch = true;
-            self.begin_stop(stop_cause::QUALITY_BAD, false);
         }
-        self.advance(msr, step_period, f_tool, f_base);
+        self.check_expiry();
+        self.advance(msr, step_period);
         if self.bad_latch && !self.moving() {
             // stopped: hand over to mirroring until quality recovers
             self.state.servo_mode = servo_mode::MIRROR;
@@ -1057,12 +1340,18 @@ impl ServoCore {
     }
 
     /// The commanded side of the state this cycle publishes.
-    fn finish_state(&mut self, msr: &Msr, q_out: JointVector) {
+    fn finish_state(&mut self, msr: &Msr, q_out: JointVector, input_ok: bool) {
+        let tcp_speed = if input_ok {
+            Self::tcp_speed(msr, &self.qd_cmd)
+        } else {
+            self.p.kin.tcp_speed_mps(&q_out, &self.qd_cmd)
+        };
         let st = &mut self.state;
         st.q_cmd_rad = q_out;
         st.qd_cmd_radps = self.qd_cmd;
-        st.tcp_speed_mps = Self::tcp_speed(msr, &self.qd_cmd);
+        st.tcp_speed_mps = tcp_speed;
         st.time_scale = self.scale;
+        st.payload_kg = self.payload.0;
         if self.phase == Phase::Idle {
             st.speed_override = 0;
             if st.result != motion_result::FINISHED {
@@ -1079,6 +1368,7 @@ mod tests {
     use shared_types::fri::{FRI_QUALITY_PERFECT, FRI_QUALITY_UNACCEPTABLE, FRI_STATE_MON};
     use shared_types::kinematics::{Lbr4, THESIS_START_Q_RAD};
     use shared_types::motion::ForceGuard;
+    use shared_types::state::msr_field;
     use shared_types::trajectory::validate_shape;
     use std::collections::VecDeque;
 
@@ -1144,8 +1434,12 @@ mod tests {
         }
     }
 
+    /// The default parameters, except that leases are not capped (these tests use
+    /// `u64::MAX` for "no expiry"; the cap has its own tests).
     fn params() -> ServoParams {
-        ServoParams::from_config(&rt_config::Config::default())
+        let mut p = ServoParams::from_config(&rt_config::Config::default());
+        p.lease_max_ns = u64::MAX;
+        p
     }
 
     fn queue(cmd: MotionCommand, p: &ServoParams) -> QueuedCommand {
@@ -1898,5 +2192,486 @@ mod tests {
         assert_eq!(s.reject_reason, 0, "{:?}", s.reject_reason());
         assert_eq!((s.result, s.active_id), (motion_result::RUNNING, 2));
         assert_eq!(s.faults, 0);
+    }
+
+    // ---- input fails closed -------------------------------------------------------------
+
+    /// A core in command mode with a move `dq` over `dur` running for `cycles`.
+    fn moving_core(
+        p: ServoParams,
+        cmd: impl FnOnce(JointVector) -> MotionCommand,
+        cycles: usize,
+    ) -> (ServoCore, FakeKrc, VecDeque<QueuedCommand>, Vec<RobotState>) {
+        let mut core = ServoCore::new(p.clone());
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.step(&mut core, &mut q);
+        q.push_back(queue(cmd(k.q), &p));
+        let states = (0..cycles).map(|_| k.step(&mut core, &mut q)).collect();
+        assert_eq!(core.state().result, motion_result::RUNNING);
+        (core, k, q, states)
+    }
+
+    fn all_finite(s: &RobotState) -> bool {
+        s.q_cmd_rad
+            .iter()
+            .chain(&s.q_msr_rad)
+            .chain(&s.qd_cmd_radps)
+            .chain(&s.ext_force_base_n)
+            .all(|v| v.is_finite())
+            && s.tcp_speed_mps.is_finite()
+    }
+
+    #[test]
+    fn a_nan_force_while_moving_stops_smoothly_with_bad_msr_and_blocks_until_ack() {
+        let p = params();
+        let (mut core, mut k, mut q, before) =
+            moving_core(p.clone(), |q0| move_cmd(1, q0, 0.6, 3.0), 500);
+        k.msr.data.est_ext_tcp_ft[1] = f32::NAN;
+        let mut states = vec![*before.last().unwrap()];
+        states.extend(run_until_idle(&mut k, &mut core, &mut q, 2000));
+        let last = *states.last().unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause),
+            (motion_result::STOPPED, stop_cause::BAD_MSR),
+            "{} {}",
+            last.result_name(),
+            last.stop_cause_name()
+        );
+        assert_ne!(last.faults & fault::BAD_MSR, 0);
+        assert_eq!(last.bad_msr_field, msr_field::EST_EXT_TCP_FT);
+        assert!(last.stats.bad_msrs >= states.len() as u64 - 1);
+        assert!(states.len() > 10, "a ramp, not a jump");
+        assert!(accel_ratio(&states, &p.stop_decel_radps2) <= 1.05);
+        assert!(states.iter().all(all_finite), "no NaN reaches robot/state");
+        // the KRC's data is good again: still nothing moves until AckFaults
+        k.msr.data.est_ext_tcp_ft[1] = 0.0;
+        q.push_back(queue(move_cmd(2, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            (s.reject_reason(), s.rejected_id),
+            (Some(RejectReason::FaultLatched), 2)
+        );
+        k.stops.post(StopKind::AckFaults);
+        k.step(&mut core, &mut q);
+        q.push_back(queue(move_cmd(3, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!((s.result, s.active_id), (motion_result::RUNNING, 3));
+    }
+
+    #[test]
+    fn a_nan_force_during_a_guarded_move_trips_the_guard() {
+        let p = params();
+        let guarded = |q0| {
+            move_cmd(1, q0, 0.4, 2.0).with_guard(ForceGuard::new(
+                guard_axis::Z,
+                guard_frame::BASE,
+                15.0,
+            ))
+        };
+        let (mut core, mut k, mut q, before) = moving_core(p.clone(), guarded, 400);
+        k.msr.data.est_ext_tcp_ft[2] = f32::NAN;
+        let mut states = vec![*before.last().unwrap()];
+        states.extend(run_until_idle(&mut k, &mut core, &mut q, 2000));
+        let last = states.last().unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause, last.guard_triggered),
+            (motion_result::GUARD_TRIGGERED, stop_cause::GUARD, 1)
+        );
+        assert_eq!(
+            last.faults & (fault::GUARD | fault::BAD_MSR),
+            fault::GUARD | fault::BAD_MSR
+        );
+        assert!(last.guard_force_n.is_nan(), "the force was not a number");
+        assert!(last.guard_q_rad.iter().all(|v| v.is_finite()));
+        // the guard deceleration (stronger than a plain stop's)
+        assert!(accel_ratio(&states, &p.guard_decel_radps2) <= 1.05);
+        assert!(accel_ratio(&states, &p.stop_decel_radps2) > 1.05);
+    }
+
+    #[test]
+    fn a_nan_jacobian_stops_instead_of_skipping_the_speed_override() {
+        let p = params();
+        let mut slow = p.clone();
+        slow.limits.tcp_speed_max_mps = 0.05; // the override slows this move all the time
+        let mut core = ServoCore::new(slow);
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.step(&mut core, &mut q);
+        q.push_back(queue(move_cmd(1, k.q, 0.3, 2.0), &p));
+        for _ in 0..300 {
+            k.step(&mut core, &mut q);
+        }
+        assert_eq!(core.state().speed_override, 1);
+        k.msr.data.jacobian[3] = f32::NAN;
+        let states = run_until_idle(&mut k, &mut core, &mut q, 2000);
+        let last = states.last().unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause, last.bad_msr_field),
+            (
+                motion_result::STOPPED,
+                stop_cause::BAD_MSR,
+                msr_field::JACOBIAN
+            )
+        );
+        let kin = Lbr4::default();
+        for s in &states {
+            assert!(all_finite(s));
+            let v = kin.tcp_speed_mps(&s.q_cmd_rad, &s.qd_cmd_radps);
+            assert!(v <= 0.05 * 1.02, "TCP {v} m/s while stopping");
+        }
+    }
+
+    #[test]
+    fn the_period_must_match_the_configured_one_within_ten_percent() {
+        let p = params();
+        let (mut core, mut k, mut q, _) =
+            moving_core(p.clone(), |q0| move_cmd(1, q0, 0.6, 3.0), 300);
+        // 5 % off: the KRC is the clock
+        k.msr.intf.desired_cmd_sample_time = (T * 1.05) as f32;
+        let t0 = core.state().robot_time_ns;
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.robot_time_ns - t0, (T * 1.05 * 1e9).round() as u64);
+        assert_eq!(s.faults & fault::BAD_MSR, 0);
+        // 25 % off (the old check took anything from 0.5 to 200 ms): refused, configured period
+        k.msr.intf.desired_cmd_sample_time = (T * 1.25) as f32;
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            s.robot_time_ns - t0,
+            (T * 1.05 * 1e9).round() as u64 + (T * 1e9) as u64
+        );
+        assert_eq!(s.bad_msr_field, msr_field::CMD_SAMPLE_TIME);
+        assert_ne!(s.faults & fault::BAD_MSR, 0);
+        assert_eq!(s.result, motion_result::STOPPING);
+        assert_eq!(s.stop_cause, stop_cause::BAD_MSR);
+    }
+
+    #[test]
+    fn a_bad_msr_at_rest_counts_and_changes_nothing() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        let held = core.state().q_cmd_rad;
+        k.msr.data.msr_jnt_pos[2] = f32::NAN;
+        k.msr.data.cmd_jnt_pos[2] = f32::NAN;
+        k.msr.intf.state = 9; // garbage state: no mode change from it
+        q.push_back(queue(move_cmd(1, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.servo_mode, servo_mode::COMMAND, "the mode stays");
+        assert_eq!(s.reject_reason(), Some(RejectReason::NotCommanding));
+        assert_eq!(s.faults & fault::BAD_MSR, 0, "nothing moved: no fault");
+        assert_eq!(s.stats.bad_msrs, 1);
+        assert_eq!(s.bad_msr_field, msr_field::STATE);
+        assert_eq!(s.q_cmd_rad, held, "holds");
+        assert!(all_finite(&s));
+        assert_eq!(
+            s.fri_state, FRI_STATE_CMD as u32,
+            "the last good measurement stays"
+        );
+        // in monitor mode: the last good KRC command is mirrored, never a NaN
+        let mut core = ServoCore::new(p);
+        let mut k = FakeKrc::new();
+        k.msr.intf.state = FRI_STATE_MON;
+        let good = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        k.fill();
+        k.msr.data.cmd_jnt_pos_fri_offset[4] = f32::INFINITY;
+        let c = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(core.state().servo_mode, servo_mode::MIRROR);
+        assert_eq!(c.cmd.jnt_pos, good.cmd.jnt_pos);
+    }
+
+    // ---- contact monitor ----------------------------------------------------------------
+
+    #[test]
+    fn a_contact_above_the_collision_force_stops_with_collision_on_any_motion() {
+        let p = params();
+        let (mut core, mut k, mut q, before) =
+            moving_core(p.clone(), |q0| move_cmd(1, q0, 0.6, 3.0), 500);
+        assert!(
+            before.iter().all(|s| s.guard_triggered == 0),
+            "no guard on this motion"
+        );
+        k.msr.data.est_ext_tcp_ft[0] = (p.collision_force_n * 0.9) as f32;
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.result, motion_result::RUNNING, "below the limit");
+        assert!((s.contact_force_n - p.collision_force_n * 0.9).abs() < 1e-3);
+        k.msr.data.est_ext_tcp_ft[0] = (p.collision_force_n * 1.1) as f32;
+        let mut states = vec![s];
+        states.extend(run_until_idle(&mut k, &mut core, &mut q, 2000));
+        let last = *states.last().unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause),
+            (motion_result::STOPPED, stop_cause::COLLISION)
+        );
+        assert_eq!(
+            (last.collision_kind, last.faults & fault::COLLISION),
+            (collision_kind::TCP_FORCE, fault::COLLISION)
+        );
+        assert!((last.collision_value - p.collision_force_n * 1.1).abs() < 1e-3);
+        assert!(last.collision_tcp_pos_m.iter().any(|v| *v != 0.0));
+        assert!(accel_ratio(&states, &p.guard_decel_radps2) <= 1.05);
+        assert!(states.len() > 5, "a ramp, not a jump");
+        q.push_back(queue(move_cmd(2, k.q, 0.1, 1.0), &p));
+        assert_eq!(
+            k.step(&mut core, &mut q).reject_reason(),
+            Some(RejectReason::FaultLatched)
+        );
+        k.stops.post(StopKind::AckFaults);
+        k.msr.data.est_ext_tcp_ft[0] = 0.0;
+        k.step(&mut core, &mut q);
+        q.push_back(queue(move_cmd(3, k.q, 0.1, 1.0), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!((s.active_id, s.collision_kind), (3, collision_kind::NONE));
+    }
+
+    /// The wrench a payload of `mass` at `com_tool` hangs on the TCP and its joint torques, as a
+    /// KRC that compensates the tool but not the payload reports them (base frame).
+    fn payload_load(
+        k: &FakeKrc,
+        kin: &Lbr4,
+        mass: f64,
+        com_tool: [f64; 3],
+    ) -> ([f32; 6], [f32; 7]) {
+        let t = kin.fk_tool(&k.q);
+        let w = nalgebra::Vector3::new(0.0, 0.0, -9.81 * mass);
+        let r = t.rotation * nalgebra::Vector3::from(com_tool);
+        let m = r.cross(&w);
+        let jac = kin.jacobian_tool(&k.q);
+        let tau = jac.transpose() * nalgebra::Vector6::new(w.x, w.y, w.z, m.x, m.y, m.z);
+        (
+            [w.x, w.y, w.z, m.z, m.y, m.x].map(|v| v as f32),
+            std::array::from_fn(|j| tau[j] as f32),
+        )
+    }
+
+    #[test]
+    fn the_declared_payload_is_taken_out_of_the_force_and_the_joint_torques() {
+        let p = params();
+        let (mass, com) = (3.0, [0.0, 0.02, 0.04]); // 29.4 N: above the collision force
+        let mut core = ServoCore::new(p.clone());
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.step(&mut core, &mut q);
+        q.push_back(queue(
+            move_cmd(1, k.q, 0.2, 1.0).with_payload(mass, com),
+            &p,
+        ));
+        let mut states = Vec::new();
+        for _ in 0..1000 {
+            let (ft, tau) = payload_load(&k, &p.kin, mass, com);
+            k.msr.data.est_ext_tcp_ft = ft;
+            k.msr.data.est_ext_jnt_trq = tau;
+            let s = k.step(&mut core, &mut q);
+            states.push(s);
+            if !s.is_moving() {
+                break;
+            }
+        }
+        let last = states.last().unwrap();
+        assert_eq!(
+            last.result,
+            motion_result::FINISHED,
+            "{}",
+            last.stop_cause_name()
+        );
+        assert_eq!(last.payload_kg, mass);
+        assert!(
+            states.iter().all(|s| s.contact_force_n < 0.1),
+            "compensated: {}",
+            states.iter().map(|s| s.contact_force_n).fold(0.0, f64::max)
+        );
+        // the same load with nothing declared is a collision
+        let (mut core, mut k, mut q, _) = moving_core(p.clone(), |q0| move_cmd(1, q0, 0.2, 1.0), 5);
+        let (ft, tau) = payload_load(&k, &p.kin, mass, com);
+        k.msr.data.est_ext_tcp_ft = ft;
+        k.msr.data.est_ext_jnt_trq = tau;
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            (s.stop_cause, s.collision_kind),
+            (stop_cause::COLLISION, collision_kind::TCP_FORCE)
+        );
+    }
+
+    #[test]
+    fn a_joint_torque_above_its_limit_stops_with_collision() {
+        let p = params();
+        let (mut core, mut k, mut q, _) =
+            moving_core(p.clone(), |q0| move_cmd(1, q0, 0.6, 3.0), 300);
+        // a contact on the upper arm: a torque at A2, nothing at the TCP
+        k.msr.data.est_ext_jnt_trq[1] = (p.collision_joint_torque_nm[1] + 2.0) as f32;
+        let s = *run_until_idle(&mut k, &mut core, &mut q, 2000)
+            .last()
+            .unwrap();
+        assert_eq!(
+            (s.stop_cause, s.collision_kind, s.collision_joint),
+            (stop_cause::COLLISION, collision_kind::JOINT_TORQUE, 1)
+        );
+        assert!((s.collision_value - (p.collision_joint_torque_nm[1] + 2.0)).abs() < 1e-3);
+    }
+
+    #[test]
+    fn the_guard_looks_at_the_payload_compensated_force() {
+        let p = params();
+        let (mass, com) = (1.0, [0.0; 3]); // 9.81 N of weight vs a 5 N guard
+        let mut core = ServoCore::new(p.clone());
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.step(&mut core, &mut q);
+        let c = move_cmd(1, k.q, 0.2, 1.0)
+            .with_guard(ForceGuard::new(guard_axis::NORM, guard_frame::BASE, 5.0))
+            .with_payload(mass, com);
+        q.push_back(queue(c, &p));
+        for _ in 0..200 {
+            let (ft, tau) = payload_load(&k, &p.kin, mass, com);
+            k.msr.data.est_ext_tcp_ft = ft;
+            k.msr.data.est_ext_jnt_trq = tau;
+            k.step(&mut core, &mut q);
+        }
+        assert!(core.state().is_moving());
+        assert_eq!(core.state().guard_triggered, 0, "the weight is no contact");
+        // a real contact of 6 N up on top of the weight trips it
+        let mut last = None;
+        for _ in 0..1000 {
+            let (mut ft, tau) = payload_load(&k, &p.kin, mass, com);
+            ft[2] += 6.0;
+            k.msr.data.est_ext_tcp_ft = ft;
+            k.msr.data.est_ext_jnt_trq = tau;
+            let s = k.step(&mut core, &mut q);
+            last = Some(s);
+            if !s.is_moving() {
+                break;
+            }
+        }
+        let s = last.unwrap();
+        assert_eq!(s.result, motion_result::GUARD_TRIGGERED);
+        assert!((s.guard_force_n - 6.0).abs() < 1e-3, "{}", s.guard_force_n);
+    }
+
+    #[test]
+    fn a_contact_while_stopping_for_another_reason_escalates_to_a_collision_stop() {
+        let p = params();
+        let (mut core, mut k, mut q, _) =
+            moving_core(p.clone(), |q0| move_cmd(1, q0, 0.6, 3.0), 500);
+        k.stops.post(StopKind::Hold);
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            (s.result, s.stop_cause),
+            (motion_result::STOPPING, stop_cause::HOLD_COMMAND)
+        );
+        k.msr.data.est_ext_tcp_ft[1] = -40.0;
+        let s = *run_until_idle(&mut k, &mut core, &mut q, 2000)
+            .last()
+            .unwrap();
+        assert_eq!(
+            (s.result, s.stop_cause, s.faults & fault::COLLISION),
+            (
+                motion_result::STOPPED,
+                stop_cause::COLLISION,
+                fault::COLLISION
+            )
+        );
+    }
+
+    #[test]
+    fn a_declared_payload_out_of_range_is_rejected() {
+        let (p, mut core, mut k, mut q) = commanding_core();
+        q.push_back(queue(
+            move_cmd(1, k.q, 0.1, 1.0).with_payload(9.0, [0.0; 3]),
+            &p,
+        ));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.reject_reason(), Some(RejectReason::BadPayload));
+    }
+
+    // ---- leases -------------------------------------------------------------------------
+
+    #[test]
+    fn every_lease_is_capped_at_lease_max() {
+        let mut p = params();
+        p.lease_max_ns = 1_000_000_000;
+        let mut core = ServoCore::new(p.clone());
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.step(&mut core, &mut q);
+        let t0 = core.state().robot_time_ns;
+        q.push_back(queue(move_cmd(1, k.q, 0.6, 3.0), &p)); // valid_until = u64::MAX
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.active_id, 1);
+        assert!(s.valid_until_robot_time_ns <= t0 + 2 * (T * 1e9) as u64 + 1_000_000_000);
+        // a keep-alive asking for a long lease gets lease_max from its arrival, no more
+        for _ in 0..100 {
+            k.step(&mut core, &mut q);
+        }
+        let now = core.state().robot_time_ns;
+        q.push_back(queue(MotionCommand::keep_alive(2, 1, u64::MAX), &p));
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(
+            s.valid_until_robot_time_ns,
+            now + (T * 1e9) as u64 + 1_000_000_000
+        );
+        // without further keep-alives the 3 s move stops after about a second
+        let last = *run_until_idle(&mut k, &mut core, &mut q, 3000)
+            .last()
+            .unwrap();
+        assert_eq!(
+            (last.result, last.stop_cause),
+            (motion_result::STOPPED, stop_cause::EXPIRED)
+        );
+        assert!(last.robot_time_s() < 1.8, "{}", last.robot_time_s());
+    }
+
+    // ---- FRI sequence -------------------------------------------------------------------
+
+    #[test]
+    fn a_sequence_reset_mid_motion_is_detected_within_three_msrs() {
+        let p = params();
+        let (mut core, mut k, mut q, _) =
+            moving_core(p.clone(), |q0| move_cmd(1, q0, 0.6, 3.0), 300);
+        let cycles = core.state().cycle;
+        // a fresh session: the counter starts again 500 behind (the old check ignored 1000)
+        k.seq = k.seq.wrapping_sub(500);
+        k.fill();
+        let mut answered_new = None;
+        for i in 0..RESET_RUN as usize {
+            let s = k.step(&mut core, &mut q);
+            if s.cycle > cycles && answered_new.is_none() {
+                answered_new = Some(i + 1);
+            }
+        }
+        assert_eq!(
+            answered_new,
+            Some(RESET_RUN as usize),
+            "the third MSR of the new count"
+        );
+        let s = *core.state();
+        assert_eq!(s.stats.sequence_resets, 1);
+        assert_eq!(
+            (s.result, s.stop_cause, s.result_id),
+            (motion_result::ABORTED, stop_cause::SEQUENCE_RESET, 1)
+        );
+        assert_ne!(s.faults & fault::COMMAND_MODE_LOST, 0);
+        // and the new count runs on normally
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.cycle, cycles + 2);
+        assert_eq!(s.stats.sequence_resets, 1);
+    }
+
+    #[test]
+    fn late_and_duplicate_msrs_are_not_a_reset_and_a_leap_ahead_is() {
+        let (_p, mut core, mut k, mut q) = commanding_core();
+        for _ in 0..20 {
+            let newest = k.msr;
+            k.step(&mut core, &mut q);
+            // the previous MSR twice more, and the one before it: stale, never a run
+            let mut late = newest;
+            core.cycle(&late, 0, &mut k.stops, &mut q);
+            core.cycle(&late, 0, &mut k.stops, &mut q);
+            late.head.send_seq_count = late.head.send_seq_count.wrapping_sub(1);
+            core.cycle(&late, 0, &mut k.stops, &mut q);
+        }
+        assert_eq!(core.state().stats.sequence_resets, 0);
+        assert_eq!(core.state().stats.stale_msrs, 60);
+        k.seq = k.seq.wrapping_add(RESET_JUMP as u16);
+        k.fill();
+        let s = k.step(&mut core, &mut q);
+        assert_eq!(s.stats.sequence_resets, 1);
     }
 }

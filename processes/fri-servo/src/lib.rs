@@ -4,8 +4,11 @@
 
 pub mod alloc_count;
 pub mod core;
+pub mod drops;
 pub mod hist;
+pub mod input;
 pub mod krl;
+pub mod link;
 pub mod mailbox;
 pub mod notify;
 pub mod peer;

@@ -18,7 +18,7 @@ mod supervisor;
 pub use camera::{CameraConfig, CameraSource, CameraSourceError, SensorConfig};
 pub use cell::{CellConfig, TableConfig, TrayConfig};
 pub use common::Pose;
-pub use fri::{FriConfig, KrlConvention};
+pub use fri::{BindAddr, FriConfig, KrlConvention};
 pub use grasp::{GraspConfig, HoughParams};
 pub use gripper::GripperConfig;
 pub use judge::JudgeConfig;
@@ -26,10 +26,11 @@ pub use limits::LimitsConfig;
 pub use motion::MotionConfig;
 pub use place::PlaceConfig;
 pub use realtime::{RealtimeConfig, RtPolicy};
-pub use servo::{ControlMode, ServoConfig, WrenchFrame};
+pub use servo::{ControlMode, DEFAULT_COLLISION_FORCE_N, ServoConfig, WrenchFrame};
 pub use sim::{
-    ClockMode, FaultConfig, FaultKnob, ForcedQuality, KrcSimConfig, QualityLevel,
-    QualityModelConfig, SimConfig,
+    ClockMode, ContactsConfig, FaultConfig, FaultEvent, FaultKind, FaultKnob, FaultTrigger,
+    ForcedQuality, KrcSimConfig, MsrFieldName, QualityLevel, QualityModelConfig, SimConfig,
+    SphereObstacle,
 };
 pub use supervisor::SupervisorConfig;
 

@@ -50,7 +50,23 @@ pub struct ServoConfig {
     pub command_ring_capacity: usize,
     /// Frame of the KRC's estimated external TCP wrench (force guard axes depend on it).
     pub ext_wrench_frame: WrenchFrame,
+    /// Contact monitor of every motion: the estimated external TCP force minus the payload's
+    /// weight above this stops the motion smoothly (with the guard deceleration) and latches
+    /// `COLLISION`, N.
+    pub collision_force_n: f64,
+    /// ... and an estimated external joint torque (minus the payload's) above this, per joint,
+    /// Nm: catches contacts on the links, which the TCP force estimate misreads.
+    pub collision_joint_torque_nm: [f64; 7],
+    /// Longest lease the servo grants: every `valid_until_robot_time_ns` is capped at the robot
+    /// time it arrived plus this, s.
+    pub lease_max_s: f64,
 }
+
+/// Default `collision_force_n`, N: above the thesis's 15 N guard (so a guarded contact ends as
+/// a guard stop, not a collision) with room for a payload mass estimate off by 0.5 kg, and low
+/// enough that a stop from the 0.25 m/s TCP limit with the guard deceleration (a few mm against
+/// the ~1500 N/m of the joint impedance) stays within 20 % above it.
+pub const DEFAULT_COLLISION_FORCE_N: f64 = 25.0;
 
 impl Default for ServoConfig {
     fn default() -> Self {
@@ -66,6 +82,11 @@ impl Default for ServoConfig {
             request_command_mode: true,
             command_ring_capacity: 8,
             ext_wrench_frame: WrenchFrame::Base,
+            collision_force_n: DEFAULT_COLLISION_FORCE_N,
+            // above the torque a TCP force of 25 N causes anywhere in the LBR4's workspace
+            // (levers ≤ 1.05 m for A1/A2, 0.65 m for E1/A3, 0.25 m at the wrist)
+            collision_joint_torque_nm: [30.0, 30.0, 20.0, 20.0, 10.0, 8.0, 5.0],
+            lease_max_s: 1.0,
         }
     }
 }
@@ -95,5 +116,39 @@ impl ServoConfig {
             2,
             64,
         );
+        c.range("collision_force_n", self.collision_force_n, 5.0, 150.0);
+        c.each_range(
+            "collision_joint_torque_nm",
+            &self.collision_joint_torque_nm,
+            1.0,
+            200.0,
+        );
+        c.range("lease_max_s", self.lease_max_s, 0.05, 5.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::Config;
+
+    #[test]
+    fn contact_and_lease_keys_are_range_checked() {
+        let c = Config::default();
+        assert_eq!(c.servo.collision_force_n, super::DEFAULT_COLLISION_FORCE_N);
+        assert_eq!(c.servo.lease_max_s, 1.0);
+        for (text, key) in [
+            (
+                "[servo]\ncollision_force_n = 1.0\n",
+                "servo.collision_force_n",
+            ),
+            ("[servo]\nlease_max_s = 10.0\n", "servo.lease_max_s"),
+            (
+                "[servo]\ncollision_joint_torque_nm = [30.0, 30.0, 20.0, 20.0, 10.0, 8.0, 0.0]\n",
+                "servo.collision_joint_torque_nm",
+            ),
+        ] {
+            let e = Config::from_toml_str(text, "t.toml").unwrap_err();
+            assert!(e.to_string().contains(key), "{e}");
+        }
     }
 }

@@ -1,5 +1,6 @@
 //! `[sim]`: the simulator (robot-sim): its clock, its true camera, the simulated KRC
-//! (`[sim.krc]`), its FRI quality model (`[sim.quality]`) and fault knobs (`[sim.faults]`).
+//! (`[sim.krc]`), its FRI quality model (`[sim.quality]`), fault knobs and controller fault
+//! events (`[sim.faults]`, `[[sim.faults.events]]`) and intruding contacts (`[sim.contacts]`).
 
 use serde::{Deserialize, Serialize};
 
@@ -58,6 +59,8 @@ pub struct SimConfig {
     pub quality: QualityModelConfig,
     /// Fault injection.
     pub faults: FaultConfig,
+    /// Obstacles and the person's hand in the arm's way.
+    pub contacts: ContactsConfig,
     /// Frames per second of robot time the simulated camera renders while the arm is still.
     pub camera_rate_hz: f64,
     /// ... and while it moves (the planners look only at rest; in lockstep every frame costs
@@ -76,6 +79,7 @@ impl Default for SimConfig {
             krc: KrcSimConfig::default(),
             quality: QualityModelConfig::default(),
             faults: FaultConfig::default(),
+            contacts: ContactsConfig::default(),
         }
     }
 }
@@ -99,6 +103,7 @@ impl SimConfig {
         self.krc.validate(&mut c.nested("krc"));
         self.quality.validate(&mut c.nested("quality"));
         self.faults.validate(&mut c.nested("faults"));
+        self.contacts.validate(&mut c.nested("contacts"));
     }
 }
 
@@ -353,6 +358,94 @@ pub struct FaultConfig {
     pub freeze_answers: Vec<[u64; 2]>,
     /// Forced quality levels.
     pub force_quality: Vec<ForcedQuality>,
+    /// Controller faults at chosen moments (`[[sim.faults.events]]`).
+    pub events: Vec<FaultEvent>,
+}
+
+/// What a [`FaultEvent`] does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    /// The KRC leaves command mode (a safety stop by the controller; the arm brakes), and takes
+    /// command mode again when the remote asks.
+    MonitorMode,
+    /// Drives off for `cycles` (`robot.power` = 0, the arm brakes, command mode is left).
+    DrivesOff,
+    /// `field` of the MSR is NaN for `cycles`.
+    Nan,
+    /// For `cycles`, every MSR also goes out first from another source port (an impostor on the
+    /// controller's address); answers to it are counted.
+    ForeignPort,
+    /// A fresh FRI session: the sequence counter jumps back by `seq_back` and the KRC is in
+    /// monitor mode again.
+    SequenceReset,
+}
+
+/// When a [`FaultEvent`] happens.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultTrigger {
+    /// At KRC cycle `at` (MSR index since start).
+    Cycle,
+    /// `at` cycles after the arm first moved (faster than 0.02 rad/s) in command mode.
+    Moving,
+}
+
+/// An MSR field a `nan` fault overwrites (fri-1x.md §3 names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MsrFieldName {
+    /// `data.estExtTcpFT`.
+    EstExtTcpFt,
+    /// `data.estExtJntTrq`.
+    EstExtJntTrq,
+    /// `data.jacobian`.
+    Jacobian,
+    /// `data.msrJntPos`.
+    MsrJntPos,
+    /// `data.msrCartPos`.
+    MsrCartPos,
+    /// `data.cmdJntPos`.
+    CmdJntPos,
+    /// `data.msrJntTrq`.
+    MsrJntTrq,
+    /// `intf.desiredCmdSampleTime`.
+    DesiredCmdSampleTime,
+}
+
+/// `[[sim.faults.events]]`: one controller fault.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultEvent {
+    /// What happens.
+    pub fault: FaultKind,
+    /// When `at` counts from.
+    #[serde(default = "default_trigger")]
+    pub trigger: FaultTrigger,
+    /// Cycle of the fault (see `trigger`).
+    pub at: u64,
+    /// How many cycles it lasts (`drives_off`, `nan`, `foreign_port`).
+    #[serde(default = "default_event_cycles")]
+    pub cycles: u64,
+    /// The field a `nan` fault overwrites.
+    #[serde(default = "default_nan_field")]
+    pub field: MsrFieldName,
+    /// How far the sequence counter jumps back (`sequence_reset`).
+    #[serde(default = "default_seq_back")]
+    pub seq_back: u16,
+}
+
+fn default_trigger() -> FaultTrigger {
+    FaultTrigger::Moving
+}
+fn default_event_cycles() -> u64 {
+    1
+}
+fn default_nan_field() -> MsrFieldName {
+    MsrFieldName::EstExtTcpFt
+}
+fn default_seq_back() -> u16 {
+    500
 }
 
 impl Default for FaultConfig {
@@ -368,6 +461,7 @@ impl Default for FaultConfig {
             drop_answer: FaultKnob::default(),
             freeze_answers: Vec::new(),
             force_quality: Vec::new(),
+            events: Vec::new(),
         }
     }
 }
@@ -397,6 +491,137 @@ impl FaultConfig {
                 );
             }
         }
+        for (i, e) in self.events.iter().enumerate() {
+            c.range_int(
+                &format!("events[{i}].cycles"),
+                e.cycles as i64,
+                1,
+                1_000_000,
+            );
+            if e.fault == FaultKind::SequenceReset && e.seq_back == 0 {
+                c.fail(
+                    &format!("events[{i}].seq_back"),
+                    "0 is no reset; allowed 1 ..= 65535",
+                );
+            }
+        }
+    }
+}
+
+/// A sphere obstacle at a fixed place (base frame).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SphereObstacle {
+    /// Centre, base frame, m.
+    pub center_base_m: [f64; 3],
+    /// Radius, m.
+    pub radius_m: f64,
+}
+
+/// `[sim.contacts]`: things in the arm's way (the contact monitor's tests). Each pushes on the
+/// tool (the flange → TCP segment) with a spring and damper along the contact normal. Both
+/// stiffnesses are of compliant contacts: a person's arm yields with a few hundred N/m (its
+/// endpoint stiffness), a loose box or padded obstacle with a few thousand. Against a rigid
+/// obstacle the impact spike comes before any servo can react (the KRC's own collision
+/// detection is the guard there).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactsConfig {
+    /// An obstacle appears `obstacle_ahead_m` ahead of the tool the first time the TCP moves
+    /// faster than `transfer_speed_mps` (a transfer), and is cleared `hold_s` later.
+    pub obstacle_on_transfer: bool,
+    /// The person's hand reaches into the approach: `hand_ahead_m` ahead of the tool, the first
+    /// time the TCP moves faster than `approach_speed_mps` towards the handover pose within
+    /// `hand_reach_m` of it; withdrawn `hold_s` later.
+    pub hand_at_handover: bool,
+    /// Fixed obstacles (present all the time).
+    pub obstacles: Vec<SphereObstacle>,
+    /// TCP speed that counts as a transfer, m/s.
+    pub transfer_speed_mps: f64,
+    /// Radius of the obstacle on the transfer, m.
+    pub obstacle_radius_m: f64,
+    /// Gap between the tool and the obstacle's surface when it appears, m.
+    pub obstacle_ahead_m: f64,
+    /// Obstacle contact stiffness, N/m.
+    pub obstacle_stiffness_n_per_m: f64,
+    /// Obstacle contact damping, N·s/m.
+    pub obstacle_damping_n_s_per_m: f64,
+    /// The hand reaches when the TCP is this close to the handover pose, m.
+    pub hand_reach_m: f64,
+    /// TCP speed towards the handover that counts as approaching, m/s.
+    pub approach_speed_mps: f64,
+    /// Radius of the hand, m.
+    pub hand_radius_m: f64,
+    /// Gap between the tool and the hand when it reaches in, m.
+    pub hand_ahead_m: f64,
+    /// Hand (arm endpoint) stiffness, N/m.
+    pub hand_stiffness_n_per_m: f64,
+    /// Hand damping, N·s/m.
+    pub hand_damping_n_s_per_m: f64,
+    /// How long an intruding obstacle or hand stays, s of robot time.
+    pub hold_s: f64,
+}
+
+impl Default for ContactsConfig {
+    fn default() -> Self {
+        Self {
+            obstacle_on_transfer: false,
+            hand_at_handover: false,
+            obstacles: Vec::new(),
+            transfer_speed_mps: 0.15,
+            obstacle_radius_m: 0.05,
+            obstacle_ahead_m: 0.03,
+            obstacle_stiffness_n_per_m: 2000.0,
+            obstacle_damping_n_s_per_m: 20.0,
+            hand_reach_m: 0.35,
+            approach_speed_mps: 0.05,
+            hand_radius_m: 0.04,
+            hand_ahead_m: 0.03,
+            hand_stiffness_n_per_m: 500.0,
+            hand_damping_n_s_per_m: 10.0,
+            hold_s: 2.0,
+        }
+    }
+}
+
+impl ContactsConfig {
+    fn validate(&self, c: &mut Checker<'_>) {
+        for (i, o) in self.obstacles.iter().enumerate() {
+            c.finite(&format!("obstacles[{i}].center_base_m"), &o.center_base_m);
+            c.range(&format!("obstacles[{i}].radius_m"), o.radius_m, 0.001, 1.0);
+        }
+        c.range("transfer_speed_mps", self.transfer_speed_mps, 0.01, 1.0);
+        c.range("obstacle_radius_m", self.obstacle_radius_m, 0.005, 0.5);
+        c.range("obstacle_ahead_m", self.obstacle_ahead_m, 0.0, 0.5);
+        c.range(
+            "obstacle_stiffness_n_per_m",
+            self.obstacle_stiffness_n_per_m,
+            10.0,
+            1e6,
+        );
+        c.range(
+            "obstacle_damping_n_s_per_m",
+            self.obstacle_damping_n_s_per_m,
+            0.0,
+            1e4,
+        );
+        c.range("hand_reach_m", self.hand_reach_m, 0.01, 2.0);
+        c.range("approach_speed_mps", self.approach_speed_mps, 0.001, 1.0);
+        c.range("hand_radius_m", self.hand_radius_m, 0.005, 0.5);
+        c.range("hand_ahead_m", self.hand_ahead_m, 0.0, 0.5);
+        c.range(
+            "hand_stiffness_n_per_m",
+            self.hand_stiffness_n_per_m,
+            10.0,
+            1e6,
+        );
+        c.range(
+            "hand_damping_n_s_per_m",
+            self.hand_damping_n_s_per_m,
+            0.0,
+            1e4,
+        );
+        c.range("hold_s", self.hold_s, 0.0, 3600.0);
     }
 }
 
@@ -416,6 +641,41 @@ mod tests {
         assert_eq!(cfg.sim.faults.drop.at_cycles, vec![5]);
         assert!(cfg.sim.faults.drop.is_active() && !cfg.sim.faults.delay.is_active());
         assert_eq!(cfg.sim.quality.cmd_min_quality, super::QualityLevel::Ok);
+    }
+
+    #[test]
+    fn fault_events_and_contacts_parse() {
+        let cfg = Config::from_toml_str(
+            "[[sim.faults.events]]\nfault = \"nan\"\nat = 100\ncycles = 5\nfield = \"jacobian\"\n\
+             [[sim.faults.events]]\nfault = \"sequence_reset\"\ntrigger = \"cycle\"\nat = 7\n\
+             [sim.contacts]\nhand_at_handover = true\n\
+             obstacles = [{ center_base_m = [0.5, 0.0, 0.3], radius_m = 0.05 }]\n",
+            "t.toml",
+        )
+        .unwrap();
+        let e = &cfg.sim.faults.events;
+        assert_eq!(
+            (e[0].fault, e[0].trigger, e[0].field, e[0].cycles),
+            (
+                super::FaultKind::Nan,
+                super::FaultTrigger::Moving,
+                super::MsrFieldName::Jacobian,
+                5
+            )
+        );
+        assert_eq!(
+            (e[1].trigger, e[1].seq_back),
+            (super::FaultTrigger::Cycle, 500)
+        );
+        assert!(cfg.sim.contacts.hand_at_handover && !cfg.sim.contacts.obstacle_on_transfer);
+        assert_eq!(cfg.sim.contacts.obstacles[0].radius_m, 0.05);
+        let e = Config::from_toml_str("[sim.contacts]\nhand_stiffness_n_per_m = 0.0\n", "t.toml")
+            .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("sim.contacts.hand_stiffness_n_per_m"),
+            "{e}"
+        );
     }
 
     #[test]
