@@ -262,6 +262,16 @@ enum Sequence {
     Reset,
 }
 
+/// `v ≥ limit`, and true for a NaN: an unknown force never reads as below a threshold.
+fn reaches(v: f64, limit: f64) -> bool {
+    v >= limit || v.is_nan()
+}
+
+/// `v > limit`, and true for a NaN.
+fn exceeds(v: f64, limit: f64) -> bool {
+    v > limit || v.is_nan()
+}
+
 fn norm3(v: &[f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
@@ -807,7 +817,7 @@ impl ServoCore {
             return;
         }
         if let Some(v) = self.guard_value(c)
-            && !(v < self.active().guard.threshold_n)
+            && reaches(v, self.active().guard.threshold_n)
         {
             self.trip_guard(v);
         }
@@ -849,11 +859,11 @@ impl ServoCore {
             return;
         }
         let f = norm3(&c.f_base);
-        let hit = if !(f <= self.p.collision_force_n) {
+        let hit = if exceeds(f, self.p.collision_force_n) {
             Some((collision_kind::TCP_FORCE, 0, f))
         } else {
             (0..JOINTS)
-                .find(|&j| !(c.tau_nm[j].abs() <= self.p.collision_joint_torque_nm[j]))
+                .find(|&j| exceeds(c.tau_nm[j].abs(), self.p.collision_joint_torque_nm[j]))
                 .map(|j| (collision_kind::JOINT_TORQUE, j as u32, c.tau_nm[j].abs()))
         };
         let Some((kind, joint, value)) = hit else {

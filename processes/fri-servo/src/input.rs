@@ -132,10 +132,8 @@ mod tests {
         m.intf.quality = FRI_QUALITY_PERFECT;
         let kin = Lbr4::default();
         let q = THESIS_START_Q_RAD;
-        for j in 0..JOINTS {
-            m.data.msr_jnt_pos[j] = q[j] as f32;
-            m.data.cmd_jnt_pos[j] = q[j] as f32;
-        }
+        m.data.msr_jnt_pos = q.map(|v| v as f32);
+        m.data.cmd_jnt_pos = m.data.msr_jnt_pos;
         let h = kin.fk_tool(&q).to_homogeneous();
         for r in 0..3 {
             for c in 0..4 {

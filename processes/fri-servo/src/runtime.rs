@@ -2,15 +2,18 @@
 //!
 //! Thread inventory (realtime.md §3.3, §5 item 4):
 //! * `fri-servo-rt` — the only RT thread: pinned, prefaulted, SCHED_FIFO; blocks on the FRI socket
-//!   (timeout `recv_timeout_periods · T`), runs [`ServoCore::cycle`], answers the MSR's source,
-//!   records timing. No iceoryx2 call, no allocation (counted), no lock, no log.
+//!   (bound to `fri.bind_addr`, timeout `recv_timeout_periods · T`), admits only the controller's
+//!   address and the session's source port ([`crate::link`]), runs [`ServoCore::cycle`], answers
+//!   the MSR's source, records timing. No iceoryx2 call, no allocation (counted), no lock, no log.
 //! * `fri-servo-motion` — SCHED_OTHER: subscribes `robot/stop` and `robot/motion`. Every
 //!   iteration it first posts each `robot/stop` request into the stop mailbox
 //!   ([`crate::mailbox`]: an `AtomicU32` set of pending kinds + an `AtomicU64` count), then
 //!   validates every trajectory's shape (the expensive part of `validate_trajectory`) and pushes
 //!   commands in order into the preallocated SPSC ring; it drains `robot/stop` again before each
 //!   push and while it waits for a full ring, so no burst on `robot/motion` delays a stop. The RT
-//!   thread applies the mailbox before it acts on anything from the ring in the same cycle.
+//!   thread applies the mailbox before it acts on anything from the ring in the same cycle. It
+//!   counts the commands lost on `robot/motion` from the id gaps per publisher
+//!   ([`crate::drops`], `stats.motion_drops`).
 //! * `fri-servo-state` — SCHED_OTHER: takes the newest `RobotState` from the triple buffer, adds
 //!   the commanded TCP position (shared kinematics) and percentile statistics, publishes
 //!   `robot/state`.
@@ -20,7 +23,9 @@
 
 use crate::alloc_count;
 use crate::core::{QueuedCommand, ServoCore, ServoParams};
+use crate::drops::DropCounter;
 use crate::hist::{Histogram, Summary};
+use crate::link::{FriLink, Source};
 use crate::mailbox::{StopPoster, stop_mailbox};
 use crate::spsc;
 use crate::triple;
@@ -116,8 +121,20 @@ pub struct StatsReport {
     pub allocation_counter_active: bool,
     /// Receive timeouts.
     pub timeouts: u64,
-    /// Datagrams from a foreign address (ignored).
+    /// Datagrams from a foreign address or, within a session, a foreign source port (ignored).
     pub foreign_datagrams: u64,
+    /// ... of those, from the controller's address but not the session's port.
+    pub foreign_port_datagrams: u64,
+    /// The address the FRI socket was bound to.
+    pub bind_addr: String,
+    /// FRI sessions (the controller's source port learnt from a first valid MSR).
+    pub fri_sessions: u64,
+    /// KRC sequence counter resets detected.
+    pub sequence_resets: u64,
+    /// MSRs refused by the input check (a field non-finite or out of range).
+    pub bad_msrs: u64,
+    /// Commands lost on `robot/motion` (id gaps per publisher).
+    pub motion_drops: u64,
     /// Datagrams of wrong size/id (ignored).
     pub bad_datagrams: u64,
     /// Lost MSRs seen from the sequence counter (gap events).
@@ -158,6 +175,7 @@ struct Shared {
     period_ns: AtomicU64,
     helpers_stop: AtomicBool,
     ring_full_waits: AtomicU64,
+    motion_drops: AtomicU64,
 }
 
 fn spawn_named<F: FnOnce() -> T + Send + 'static, T: Send + 'static>(
@@ -183,14 +201,26 @@ struct CommandHelper {
     shared: Arc<Shared>,
     limits: TrajectoryLimits,
     kin: Lbr4,
+    drops: DropCounter,
 }
 
 impl CommandHelper {
-    fn run(&self, mut ring: spsc::Producer<QueuedCommand>) {
+    fn run(&mut self, mut ring: spsc::Producer<QueuedCommand>) {
         while !self.shared.helpers_stop.load(Ordering::Relaxed) {
             let mut got = self.drain_stops();
             while let Ok(Some(sample)) = self.motion.receive() {
                 got = true;
+                let lost = self
+                    .drops
+                    .observe(sample.header().publisher_id().value(), sample.payload().id);
+                if lost > 0 {
+                    self.shared.motion_drops.fetch_add(lost, Ordering::Relaxed);
+                    tracing::warn!(
+                        "{lost} command(s) lost on robot/motion before id {} (publisher {})",
+                        sample.payload().id,
+                        sample.header().publisher_id()
+                    );
+                }
                 if !self.queue(sample.payload(), &mut ring) {
                     return;
                 }
@@ -310,6 +340,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         period_ns: AtomicU64::new((period_s * 1e9) as u64),
         helpers_stop: AtomicBool::new(false),
         ring_full_waits: AtomicU64::new(0),
+        motion_drops: AtomicU64::new(0),
     });
     let (ring_tx, ring_rx) = spsc::channel(cfg.servo.command_ring_capacity, QueuedCommand::default);
     let (stop_tx, stop_rx) = stop_mailbox();
@@ -354,13 +385,14 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                     return;
                 }
             };
-            let helper = CommandHelper {
+            let mut helper = CommandHelper {
                 stops,
                 motion: sub,
                 poster: stop_tx,
                 shared,
                 limits,
                 kin,
+                drops: DropCounter::new(),
             };
             helper.run(ring_tx);
         })?
@@ -408,6 +440,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                     st.stats.inter_arrival_p99_us = i99;
                     st.stats.inter_arrival_max_us = shared.inter_arrival.max_us();
                     st.stats.rt_allocations = alloc_count::tracked_allocations();
+                    st.stats.motion_drops = shared.motion_drops.load(Ordering::Relaxed);
                     let _ = publ.send_copy(st);
                 } else if shared.helpers_stop.load(Ordering::Relaxed) {
                     break;
@@ -432,16 +465,17 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         }
     }
 
-    // the FRI socket (the PC binds INADDR_ANY, fri-1x.md §1)
+    // the FRI socket on fri.bind_addr (KUKA's sample binds INADDR_ANY, fri-1x.md §1; we never do)
     let controller: IpAddr = cfg.fri.controller_addr.parse().with_context(|| {
         format!(
             "unable to parse fri.controller_addr {:?}",
             cfg.fri.controller_addr
         )
     })?;
-    let sock = UdpSocket::bind(("0.0.0.0", opts.fri_port)).map_err(|e| {
+    let bind_ip = resolve_bind_addr(&cfg.fri, controller)?;
+    let sock = UdpSocket::bind((bind_ip, opts.fri_port)).map_err(|e| {
         let what = format!(
-            "unable to bind the FRI UDP port {} (fri.port / --fri-port)",
+            "unable to bind the FRI UDP port {bind_ip}:{} (fri.bind_addr, fri.port / --fri-port)",
             opts.fri_port
         );
         if e.kind() == std::io::ErrorKind::AddrInUse {
@@ -466,7 +500,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         let _ = tx.send(port);
     }
     tracing::info!(
-        "ready on UDP {port}, controller {controller}, prefix {:?}, {:?} via KRL {:?}",
+        "ready on UDP {bind_ip}:{port}, controller {controller}, prefix {:?}, {:?} via KRL {:?}",
         opts.ipc.prefix,
         cfg.servo.control_mode,
         cfg.fri.krl_convention
@@ -520,6 +554,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         let mut buf = [0u8; 2048];
         let mut out = [0u8; CMD_SIZE];
         let mut counters = RtCounters::default();
+        let mut link = FriLink::new(controller);
         let mut last_rx: Option<u64> = None;
         let mut first_rx: Option<u64> = None;
         let mut stop_since: Option<u64> = None;
@@ -564,9 +599,17 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                 }
             };
             let t_rx = monotonic_ns();
-            if src.ip() != controller {
-                counters.foreign += 1;
-                continue;
+            match link.admit(src, t_rx) {
+                Source::Controller => {}
+                Source::ForeignAddress => {
+                    counters.foreign += 1;
+                    continue;
+                }
+                Source::ForeignPort => {
+                    counters.foreign += 1;
+                    counters.foreign_port += 1;
+                    continue;
+                }
             }
             let msr = match decode_msr(&buf[..n.min(buf.len())]) {
                 Ok(m) if n == MSR_SIZE => m,
@@ -575,6 +618,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
                     continue;
                 }
             };
+            link.valid_msr(src, t_rx);
             if let Some(prev) = last_rx {
                 shared.inter_arrival.record_ns(t_rx - prev);
             }
@@ -596,6 +640,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
             st.stats.timeouts = counters.timeouts;
             st.stats.foreign_datagrams = counters.foreign;
             st.stats.bad_datagrams = counters.bad;
+            st.stats.fri_sessions = link.sessions();
             st.stats.compute_last_us = (t_tx - t_rx) as f64 * 1e-3;
             let pns = (st.period_s * 1e9) as u64;
             if pns != cur_period_ns && pns > 0 {
@@ -613,6 +658,7 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         let allocs = alloc_count::tracked_allocations() - a0;
         let frees = alloc_count::tracked_frees() - f0;
         let duration_s = first_rx.map_or(0.0, |t| (monotonic_ns() - t) as f64 * 1e-9);
+        counters.sessions = link.sessions();
         RtResult {
             setup,
             counters,
@@ -644,6 +690,12 @@ pub fn run(opts: ServoOptions) -> Result<StatsReport> {
         allocation_counter_active: alloc_active,
         timeouts: res.counters.timeouts,
         foreign_datagrams: res.counters.foreign,
+        foreign_port_datagrams: res.counters.foreign_port,
+        bind_addr: bind_ip.to_string(),
+        fri_sessions: res.counters.sessions,
+        sequence_resets: st.stats.sequence_resets,
+        bad_msrs: st.stats.bad_msrs,
+        motion_drops: shared.motion_drops.load(Ordering::Relaxed),
         bad_datagrams: res.counters.bad,
         msr_gaps: st.stats.msr_gaps,
         stale_msrs: st.stats.stale_msrs,
@@ -674,6 +726,8 @@ struct RtCounters {
     timeouts: u64,
     recv_errors: u64,
     foreign: u64,
+    foreign_port: u64,
+    sessions: u64,
     bad: u64,
     send_errors: u64,
     command_cycles: u64,
@@ -686,6 +740,43 @@ struct RtResult {
     frees: u64,
     duration_s: f64,
     state: RobotState,
+}
+
+/// The local address `fri.bind_addr` names: the address itself, or for `"route"` the source
+/// address the kernel picks for datagrams to the controller (a connected probe socket; nothing is
+/// sent). Never the unspecified address.
+pub fn resolve_bind_addr(fri: &rt_config::FriConfig, controller: IpAddr) -> Result<IpAddr> {
+    let ip = match fri.bind_addr() {
+        Some(rt_config::BindAddr::Ip(ip)) => ip,
+        Some(rt_config::BindAddr::Route) => {
+            let any: IpAddr = if controller.is_ipv4() {
+                std::net::Ipv4Addr::UNSPECIFIED.into()
+            } else {
+                std::net::Ipv6Addr::UNSPECIFIED.into()
+            };
+            let probe = UdpSocket::bind((any, 0))
+                .and_then(|p| p.connect((controller, fri.port)).map(|()| p))
+                .and_then(|p| p.local_addr())
+                .with_context(|| {
+                    format!(
+                        "unable to resolve fri.bind_addr \"route\" since no route to the controller {controller} was found"
+                    )
+                })?;
+            probe.ip()
+        }
+        None => {
+            return Err(anyhow!(
+                "unable to bind the FRI socket since fri.bind_addr {:?} is neither an IP address nor \"route\"",
+                fri.bind_addr
+            ));
+        }
+    };
+    if ip.is_unspecified() {
+        return Err(anyhow!(
+            "unable to bind the FRI socket to {ip} since fri.bind_addr must name one address of this host"
+        ));
+    }
+    Ok(ip)
 }
 
 /// The socket address a test KRC should send to for a servo on `port`.
@@ -702,7 +793,34 @@ pub fn summary_json(r: &StatsReport) -> serde_json::Value {
         "allocations_in_cycle": r.allocations_in_cycle,
         "allocation_counter_active": r.allocation_counter_active,
         "foreign_datagrams": r.foreign_datagrams,
+        "foreign_port_datagrams": r.foreign_port_datagrams,
+        "bad_msrs": r.bad_msrs,
+        "sequence_resets": r.sequence_resets,
+        "motion_drops": r.motion_drops,
         "bad_datagrams": r.bad_datagrams,
         "commands_rejected": r.commands_rejected,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bind_addr_resolves_to_one_address_never_any() {
+        let mut fri = rt_config::FriConfig::default();
+        let lo: IpAddr = "127.0.0.1".parse().unwrap();
+        assert_eq!(resolve_bind_addr(&fri, lo).unwrap(), lo);
+        fri.bind_addr = "route".into();
+        assert_eq!(
+            resolve_bind_addr(&fri, lo).unwrap(),
+            lo,
+            "the route to loopback"
+        );
+        fri.bind_addr = "0.0.0.0".into();
+        let e = resolve_bind_addr(&fri, lo).unwrap_err().to_string();
+        assert!(e.contains("fri.bind_addr"), "{e}");
+        fri.bind_addr = "eth0".into();
+        assert!(resolve_bind_addr(&fri, lo).is_err());
+    }
 }

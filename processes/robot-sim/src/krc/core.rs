@@ -18,7 +18,7 @@ use shared_types::kinematics::{JOINTS, Lbr4, Q_MAX_RAD, Q_MIN_RAD, QD_MAX_RADPS,
 
 use super::contact::{AppliedWrench, ContactState, ExternalForces};
 use super::dynamics::{Arm, DriveMode, DriveTarget, gravity_torques};
-use super::faults::FaultInjector;
+use super::faults::{EventEffects, FaultInjector};
 use super::krl::{KrlAction, KrlProgram};
 use super::quality::{QualityWindow, WindowStats};
 use super::stats::KrcStats;
@@ -48,6 +48,12 @@ pub enum DropReason {
     MissedAnswers,
     /// A commanded value broke a joint limit.
     LimitViolation,
+    /// A `monitor_mode` fault event (a safety stop of the controller).
+    Injected,
+    /// A `drives_off` fault event.
+    DrivesOff,
+    /// A `sequence_reset` fault event (a fresh session).
+    SessionReset,
 }
 
 impl DropReason {
@@ -57,6 +63,9 @@ impl DropReason {
             Self::Quality => "quality",
             Self::MissedAnswers => "missed_answers",
             Self::LimitViolation => "limit_violation",
+            Self::Injected => "injected_monitor_mode",
+            Self::DrivesOff => "drives_off",
+            Self::SessionReset => "session_reset",
         }
     }
 }
@@ -144,9 +153,18 @@ pub struct Krc {
     t_tool: Isometry3<f64>,
     t_flange: Isometry3<f64>,
     gravity: [f64; JOINTS],
+    /// The fault events acting in the current cycle.
+    effects: EventEffects,
+    /// The cycle the arm first moved in command mode (fault events count from it).
+    moving_since: Option<u64>,
+    /// The cycle `intf.timestamp` counts from (a fresh session restarts it).
+    timestamp_origin: u64,
     /// Run statistics.
     pub stats: KrcStats,
 }
+
+/// Joint speed above which the arm counts as moving (the `moving` fault trigger), rad/s.
+pub const MOVING_RADPS: f64 = 0.02;
 
 impl Krc {
     /// A KRC after `friOpen` (monitor mode, quality UNACCEPTABLE) with the arm at rest at `q0`.
@@ -201,6 +219,9 @@ impl Krc {
             t_tool: Isometry3::identity(),
             t_flange: Isometry3::identity(),
             gravity: [0.0; JOINTS],
+            effects: EventEffects::default(),
+            moving_since: None,
+            timestamp_origin: 0,
             stats: KrcStats::new(),
         };
         k.krl
@@ -212,6 +233,11 @@ impl Krc {
     /// The fault injector (the I/O loop applies the MSR faults).
     pub fn faults(&mut self) -> &mut FaultInjector {
         &mut self.faults
+    }
+
+    /// The fault events acting in the current cycle.
+    pub fn effects(&self) -> EventEffects {
+        self.effects
     }
 
     /// Current cycle (index of the MSR being answered).
@@ -307,7 +333,7 @@ impl Krc {
         m.head.refl_seq_count = self.refl;
         m.krl = self.to_remote_krl;
         let i = &mut m.intf;
-        i.timestamp = (self.cycle as f64 * self.period_s) as f32;
+        i.timestamp = ((self.cycle - self.timestamp_origin) as f64 * self.period_s) as f32;
         i.state = self.state;
         i.quality = self.quality.raw();
         i.desired_msr_sample_time = self.period_s as f32;
@@ -348,6 +374,23 @@ impl Krc {
             d.mass_matrix[j * JOINTS + j] = self.kcfg.joint_inertia_kgm2[j] as f32;
         }
         d.gravity = f32s(&self.gravity);
+        if self.effects.drives_off {
+            m.robot.power = 0;
+        }
+        if let Some(field) = self.effects.nan {
+            use rt_config::MsrFieldName as F;
+            let nan = f32::NAN;
+            match field {
+                F::EstExtTcpFt => d.est_ext_tcp_ft = [nan; 6],
+                F::EstExtJntTrq => d.est_ext_jnt_trq = [nan; JOINTS],
+                F::Jacobian => d.jacobian[0] = nan,
+                F::MsrJntPos => d.msr_jnt_pos[3] = nan,
+                F::MsrCartPos => d.msr_cart_pos[11] = nan,
+                F::CmdJntPos => d.cmd_jnt_pos[0] = nan,
+                F::MsrJntTrq => d.msr_jnt_trq[1] = nan,
+                F::DesiredCmdSampleTime => m.intf.desired_cmd_sample_time = nan,
+            }
+        }
         m
     }
 
@@ -600,8 +643,47 @@ impl Krc {
         self.integrate(&from, &to, &v_d, &a_d);
         self.stats
             .record_state(self.state == FRI_STATE_CMD, self.quality.raw());
+        if self.moving_since.is_none()
+            && self.state == FRI_STATE_CMD
+            && self.arm.qd.iter().any(|v| v.abs() > MOVING_RADPS)
+        {
+            self.moving_since = Some(self.cycle);
+        }
         self.cycle += 1;
         self.seq = self.seq.wrapping_add(1);
+        self.apply_events();
+    }
+
+    /// The fault events of the new cycle: one-shots act now, the others on its MSR.
+    fn apply_events(&mut self) {
+        let before = self.effects;
+        self.effects = self.faults.events_at(self.cycle, self.moving_since);
+        if !self.effects.any() {
+            return;
+        }
+        let fx = self.effects;
+        if fx.monitor_mode {
+            self.drop_to_mon(DropReason::Injected);
+        }
+        if fx.drives_off_begins {
+            self.drop_to_mon(DropReason::DrivesOff);
+            self.event("drives_off", json!({}));
+        }
+        if let Some(back) = fx.sequence_reset {
+            // a fresh FRI session: monitor mode, a counter that starts again behind, new time
+            self.drop_to_mon(DropReason::SessionReset);
+            self.seq = self.seq.wrapping_sub(back);
+            self.timestamp_origin = self.cycle;
+            self.event("sequence_reset", json!({"seq": self.seq, "back": back}));
+        }
+        if let Some(f) = fx.nan
+            && before.nan != fx.nan
+        {
+            self.event("nan_field", json!({"field": format!("{f:?}")}));
+        }
+        if fx.foreign_port && !before.foreign_port {
+            self.event("foreign_port", json!({}));
+        }
     }
 
     fn poll_krl(&mut self, braking: bool) {
@@ -609,7 +691,10 @@ impl Krc {
         match action {
             KrlAction::None => {}
             KrlAction::Start { strategy } => {
-                if !braking && self.quality >= self.qcfg.start_min_quality {
+                if !braking
+                    && !self.effects.drives_off
+                    && self.quality >= self.qcfg.start_min_quality
+                {
                     self.fri_start(strategy);
                 }
             }
@@ -698,6 +783,11 @@ impl Krc {
         let w = nalgebra::Vector6::new(f.x, f.y, f.z, m.x, m.y, m.z);
         let tau = jac.transpose() * w;
         std::array::from_fn(|j| tau[j])
+    }
+
+    /// What each contact model reports (intruders: when they appeared, their peak force).
+    pub fn contact_stats(&self) -> serde_json::Value {
+        serde_json::Value::Array(self.contacts.iter().filter_map(|c| c.report()).collect())
     }
 
     /// Whether the current quality would allow commanding.

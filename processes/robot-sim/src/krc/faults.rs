@@ -1,8 +1,35 @@
-//! Fault injection (`[sim.faults]`): per-packet dice (seeded, reproducible) and fixed cycles.
+//! Fault injection (`[sim.faults]`): per-packet dice (seeded, reproducible) and fixed cycles,
+//! and the controller fault events of `[[sim.faults.events]]` (monitor mode, drives off, NaN
+//! fields, a foreign source port, a sequence reset), at a KRC cycle or a number of cycles after
+//! the arm first moved in command mode.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rt_config::{FaultConfig, FaultKnob, QualityLevel};
+use rt_config::{FaultConfig, FaultKind, FaultKnob, FaultTrigger, MsrFieldName, QualityLevel};
+
+/// What the fault events do in one cycle (the MSR of that cycle and the controller's state).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct EventEffects {
+    /// Leave command mode now (one cycle).
+    pub monitor_mode: bool,
+    /// Drives off during this cycle.
+    pub drives_off: bool,
+    /// ... and this is the first cycle of it.
+    pub drives_off_begins: bool,
+    /// This MSR field is NaN.
+    pub nan: Option<MsrFieldName>,
+    /// The MSR also goes out from the impostor port first.
+    pub foreign_port: bool,
+    /// A fresh session begins now: the counter jumps back by this much.
+    pub sequence_reset: Option<u16>,
+}
+
+impl EventEffects {
+    /// True when an event acts in this cycle.
+    pub fn any(&self) -> bool {
+        *self != Self::default()
+    }
+}
 
 /// What happens to one MSR datagram.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -54,7 +81,8 @@ impl FaultInjector {
         .iter()
         .any(|k| k.is_active())
             || !cfg.freeze_answers.is_empty()
-            || !cfg.force_quality.is_empty();
+            || !cfg.force_quality.is_empty()
+            || !cfg.events.is_empty();
         Self {
             cfg: cfg.clone(),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ sim_seed.rotate_left(32) ^ 0x4b52_4332),
@@ -110,6 +138,48 @@ impl FaultInjector {
             .map(|f| f.quality)
     }
 
+    /// True when an event needs the impostor socket (`foreign_port`).
+    pub fn needs_impostor(&self) -> bool {
+        self.cfg
+            .events
+            .iter()
+            .any(|e| e.fault == FaultKind::ForeignPort)
+    }
+
+    /// The effects of the fault events in `cycle`; `moving_since` is the cycle the arm first
+    /// moved in command mode (the `moving` trigger counts from it).
+    pub fn events_at(&self, cycle: u64, moving_since: Option<u64>) -> EventEffects {
+        let mut fx = EventEffects::default();
+        for e in &self.cfg.events {
+            let start = match e.trigger {
+                FaultTrigger::Cycle => e.at,
+                FaultTrigger::Moving => match moving_since {
+                    Some(m) => m + e.at,
+                    None => continue,
+                },
+            };
+            if cycle < start || cycle >= start + e.cycles.max(1) {
+                continue;
+            }
+            let first = cycle == start;
+            match e.fault {
+                FaultKind::MonitorMode => fx.monitor_mode |= first,
+                FaultKind::DrivesOff => {
+                    fx.drives_off = true;
+                    fx.drives_off_begins |= first;
+                }
+                FaultKind::Nan => fx.nan = Some(e.field),
+                FaultKind::ForeignPort => fx.foreign_port = true,
+                FaultKind::SequenceReset => {
+                    if first {
+                        fx.sequence_reset = Some(e.seq_back);
+                    }
+                }
+            }
+        }
+        fx
+    }
+
     /// Corrupts a datagram in place; returns the length to send (truncation or a flipped
     /// `datagramId` byte, so a receiver can detect it by size or id).
     pub fn corrupt(&mut self, buf: &mut [u8]) -> usize {
@@ -151,6 +221,48 @@ mod tests {
             let n = f.corrupt(&mut x);
             assert!(n < 916 || x[7] != 0x20);
         }
+    }
+
+    #[test]
+    fn events_act_at_their_cycle_or_after_the_arm_moved() {
+        use rt_config::FaultEvent;
+        let ev = |fault, trigger, at, cycles| FaultEvent {
+            fault,
+            trigger,
+            at,
+            cycles,
+            field: MsrFieldName::Jacobian,
+            seq_back: 77,
+        };
+        let cfg = FaultConfig {
+            events: vec![
+                ev(FaultKind::Nan, FaultTrigger::Moving, 10, 3),
+                ev(FaultKind::SequenceReset, FaultTrigger::Cycle, 5, 1),
+                ev(FaultKind::DrivesOff, FaultTrigger::Cycle, 20, 2),
+                ev(FaultKind::MonitorMode, FaultTrigger::Moving, 0, 1),
+                ev(FaultKind::ForeignPort, FaultTrigger::Cycle, 30, 1),
+            ],
+            ..FaultConfig::default()
+        };
+        let f = FaultInjector::new(&cfg, 1);
+        assert!(f.is_active() && f.needs_impostor());
+        assert_eq!(f.events_at(5, None).sequence_reset, Some(77));
+        assert_eq!(f.events_at(6, None).sequence_reset, None);
+        assert_eq!(f.events_at(110, None).nan, None, "not moving yet");
+        assert!(f.events_at(100, Some(100)).monitor_mode);
+        assert!(!f.events_at(101, Some(100)).monitor_mode, "one-shot");
+        let nan: Vec<_> = (105..116)
+            .map(|c| f.events_at(c, Some(100)).nan.is_some())
+            .collect();
+        assert_eq!(nan.iter().filter(|x| **x).count(), 3);
+        assert!(f.events_at(110, Some(100)).nan == Some(MsrFieldName::Jacobian));
+        let d20 = f.events_at(20, None);
+        let d21 = f.events_at(21, None);
+        assert!(
+            d20.drives_off && d20.drives_off_begins && d21.drives_off && !d21.drives_off_begins
+        );
+        assert!(!f.events_at(22, None).drives_off);
+        assert!(f.events_at(30, None).foreign_port && !f.events_at(31, None).any());
     }
 
     #[test]

@@ -103,6 +103,9 @@ pub struct RunArgs {
     /// Do not try SCHED_FIFO for the controller thread.
     #[arg(long)]
     pub no_fifo: bool,
+    /// Things in the arm's way.
+    #[command(flatten)]
+    pub contacts: contact::ContactArgs,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -128,6 +131,8 @@ pub fn request_stop() {
 struct LoopSetup {
     period_s: f64,
     servo: SocketAddr,
+    /// A second socket on the KRC's address (`foreign_port` fault events).
+    impostor: Option<KrcSocket>,
     max_cycles: u64,
     world: SharedWorld,
     cycle_hooks: Vec<Box<dyn world::CycleHook>>,
@@ -137,7 +142,8 @@ struct LoopSetup {
 
 /// `robot-sim run`.
 pub fn run(args: RunArgs) -> Result<()> {
-    let cfg = Config::load(&args.config)?;
+    let mut cfg = Config::load(&args.config)?;
+    args.contacts.apply(&mut cfg.sim.contacts);
     let clock = match args.clock {
         Some(ClockArg::Realtime) => ClockMode::Realtime,
         Some(ClockArg::Lockstep) => ClockMode::Lockstep,
@@ -163,6 +169,14 @@ pub fn run(args: RunArgs) -> Result<()> {
         out.flush()?;
     }
     let servo = SocketAddr::new(args.fri_host, args.fri_port.unwrap_or(cfg.fri.port));
+    let impostor = if krc_needs_impostor(&cfg) {
+        Some(
+            KrcSocket::bind(SocketAddr::from(([127, 0, 0, 1], 0)))
+                .context("unable to bind the impostor socket of the foreign_port fault")?,
+        )
+    } else {
+        None
+    };
     eprintln!(
         "robot-sim: KRC on 127.0.0.1:{port} → servo {servo}, clock {clock:?}, T = {period_s} s, KRL convention {:?}",
         cfg.fri.krl_convention
@@ -221,6 +235,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let setup = LoopSetup {
         period_s,
         servo,
+        impostor,
         max_cycles,
         world: world.clone(),
         cycle_hooks: std::mem::take(&mut hooks.cycle_hooks),
@@ -270,6 +285,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     );
     obj.insert("final_state".into(), json!(krc.state()));
     obj.insert("final_q_rad".into(), json!(krc.q()));
+    obj.insert("contacts".into(), krc.contact_stats());
     eprintln!(
         "robot-sim: {} cycles, {} answered, {} missed (max {} in a row), {} CMD→MON drops, answer latency p99 {} µs",
         krc.stats.cycles,
@@ -324,9 +340,20 @@ impl Outbox {
     }
 }
 
-/// Sends the current cycle's MSR with its faults. Returns (send time CLOCK_REALTIME, whether
-/// the servo can answer it in this cycle).
-fn send_msr(krc: &mut Krc, sock: &KrcSocket, servo: SocketAddr, out: &mut Outbox) -> (u64, bool) {
+fn krc_needs_impostor(cfg: &Config) -> bool {
+    self::faults::FaultInjector::new(&cfg.sim.faults, cfg.sim.seed).needs_impostor()
+}
+
+/// Sends the current cycle's MSR with its faults (a `foreign_port` event sends a copy from the
+/// impostor socket first). Returns (send time CLOCK_REALTIME, whether the servo can answer it
+/// in this cycle).
+fn send_msr(
+    krc: &mut Krc,
+    sock: &KrcSocket,
+    impostor: Option<&KrcSocket>,
+    servo: SocketAddr,
+    out: &mut Outbox,
+) -> (u64, bool) {
     let mut buf = [0u8; MSR_SIZE];
     krc.build_msr(&mut buf);
     let cycle = krc.cycle();
@@ -358,6 +385,12 @@ fn send_msr(krc: &mut Krc, sock: &KrcSocket, servo: SocketAddr, out: &mut Outbox
             out.delayed.push((due, len, buf, true));
         }
         return (now_rt, reachable);
+    }
+    if let Some(imp) = impostor
+        && krc.effects().foreign_port
+    {
+        imp.send_to(&buf[..len], servo);
+        krc.stats.impostor_sent += 1;
     }
     sock.send_to(&buf[..len], servo);
     if fate.duplicate {
@@ -412,7 +445,13 @@ fn drain(krc: &mut Krc, sock: &KrcSocket, servo: SocketAddr, send_rt: u64, buf: 
     }
 }
 
-fn after_cycle(krc: &Krc, setup: &mut LoopSetup) {
+fn after_cycle(krc: &mut Krc, setup: &mut LoopSetup) {
+    if let Some(imp) = &setup.impostor {
+        let mut buf = [0u8; 2048];
+        while imp.recv(&mut buf).is_some() {
+            krc.stats.impostor_answers += 1;
+        }
+    }
     let snap = krc.snapshot();
     for h in setup.cycle_hooks.iter_mut() {
         h.on_cycle(&snap);
@@ -431,7 +470,7 @@ fn realtime_loop(krc: &mut Krc, sock: &KrcSocket, setup: &mut LoopSetup) {
         // --- send MSR n at its deadline
         let late_us = monotonic_ns().saturating_sub(deadline) as f64 * 1e-3;
         krc.stats.send_lateness_us.record(late_us);
-        let (mut send_rt, _) = send_msr(krc, sock, servo, &mut out);
+        let (mut send_rt, _) = send_msr(krc, sock, setup.impostor.as_ref(), servo, &mut out);
         // The servo gets at least 0.9 T after the actual send even when this thread woke late,
         // so the simulator's own lateness is not charged to the servo (it shows as overruns).
         let sent_at = monotonic_ns();
@@ -563,7 +602,8 @@ fn lockstep_loop(krc: &mut Krc, sock: &KrcSocket, setup: &mut LoopSetup) -> Resu
         }
         reg.cycle_sent();
         let deadline_rt = realtime_ns();
-        let (mut send_rt, reachable) = send_msr(krc, sock, servo, &mut out);
+        let (mut send_rt, reachable) =
+            send_msr(krc, sock, setup.impostor.as_ref(), servo, &mut out);
         let start = monotonic_ns();
         let limit = if reachable { start + timeout_ns } else { start };
         loop {

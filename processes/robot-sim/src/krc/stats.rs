@@ -139,6 +139,10 @@ pub struct KrcStats {
     pub faults: [u64; 7],
     /// Bounded event log (transitions with reasons).
     pub events: Vec<Value>,
+    /// MSRs sent from the impostor port (`foreign_port` events).
+    pub impostor_sent: u64,
+    /// Datagrams the servo sent to the impostor port (must stay 0).
+    pub impostor_answers: u64,
 }
 
 /// Fault kind indices of [`KrcStats::faults`].
@@ -184,6 +188,8 @@ impl KrcStats {
             missed_at_realtime_ns: Vec::with_capacity(100_000),
             faults: [0; 7],
             events: Vec::with_capacity(1000),
+            impostor_sent: 0,
+            impostor_answers: 0,
         }
     }
 
@@ -262,6 +268,8 @@ impl KrcStats {
             "faults": faults,
             "missed_at_realtime_ns": self.missed_at_realtime_ns,
             "events": self.events,
+            "impostor_sent": self.impostor_sent,
+            "impostor_answers": self.impostor_answers,
         })
     }
 }

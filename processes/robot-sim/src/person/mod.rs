@@ -192,9 +192,49 @@ impl Person {
     }
 }
 
+/// Whether the person reaches for the robot as it approaches the handover (a hand in the
+/// approach path, `sim.contacts.hand_at_handover`): the TCP is within `reach_m` of the handover
+/// position and moves towards it faster than `min_speed_mps`.
+pub fn reaches_into_approach(
+    tcp_m: &Vector3<f64>,
+    tcp_vel_mps: &Vector3<f64>,
+    handover_m: &Vector3<f64>,
+    reach_m: f64,
+    min_speed_mps: f64,
+) -> bool {
+    let to = handover_m - tcp_m;
+    let d = to.norm();
+    d <= reach_m && d > 1e-6 && tcp_vel_mps.dot(&(to / d)) > min_speed_mps
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_hand_reaches_when_the_robot_comes_towards_the_handover() {
+        let h = Vector3::new(0.5, 0.0, 0.2);
+        let at = Vector3::new(0.5, -0.2, 0.2);
+        assert!(reaches_into_approach(
+            &at,
+            &Vector3::new(0.0, 0.1, 0.0),
+            &h,
+            0.3,
+            0.05
+        ));
+        assert!(
+            !reaches_into_approach(&at, &Vector3::new(0.0, 0.04, 0.0), &h, 0.3, 0.05),
+            "too slow"
+        );
+        assert!(
+            !reaches_into_approach(&at, &Vector3::new(0.1, 0.0, 0.0), &h, 0.3, 0.05),
+            "passing by"
+        );
+        assert!(
+            !reaches_into_approach(&at, &Vector3::new(0.0, 0.1, 0.0), &h, 0.1, 0.05),
+            "too far"
+        );
+    }
 
     fn params() -> PersonParams {
         let mut p = PersonParams::from_config(&rt_config::Config::default());
