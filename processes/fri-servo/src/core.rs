@@ -313,6 +313,11 @@ pub struct ServoCore {
     q_out_prev: JointVector,
     have_out_prev: bool,
     bad_latch: bool,
+    /// The last MSR passed the input check: only then is command mode requested anew (a
+    /// servo in command mode keeps requesting it, so a bad MSR mid-motion is its smooth stop).
+    input_ok: bool,
+    /// A good MSR was seen: `q_krc_cmd_rad` holds a real KRC command.
+    measured: bool,
     shutting_down: bool,
     send_seq: u16,
     last_msr_seq: Option<u16>,
@@ -367,6 +372,8 @@ impl ServoCore {
             q_out_prev: [0.0; JOINTS],
             have_out_prev: false,
             bad_latch: false,
+            input_ok: false,
+            measured: false,
             shutting_down: false,
             send_seq: 0,
             last_msr_seq: None,
@@ -1098,6 +1105,7 @@ impl ServoCore {
             Sequence::Next { elapsed } => elapsed,
         };
         let input = input::check_msr(msr, &self.p.input_limits());
+        self.input_ok = input.is_ok();
         let period =
             input::period_of(msr, self.p.default_period_s).unwrap_or(self.p.default_period_s);
         let step_period = period * elapsed as f64;
@@ -1199,8 +1207,21 @@ impl ServoCore {
         if let Err(field) = input {
             st.stats.bad_msrs += 1;
             st.bad_msr_field = field;
+            if !self.measured {
+                // nothing good seen yet: mirror the KRC's own command where it is finite
+                // (never the zeros of an empty state), else the measured position
+                let krc = |j: usize| {
+                    msr.data.cmd_jnt_pos[j] as f64 + msr.data.cmd_jnt_pos_fri_offset[j] as f64
+                };
+                if (0..JOINTS).all(|j| krc(j).is_finite()) {
+                    st.q_krc_cmd_rad = std::array::from_fn(krc);
+                } else if msr.data.msr_jnt_pos.iter().all(|v| v.is_finite()) {
+                    st.q_krc_cmd_rad = msr.data.msr_jnt_pos.map(f64::from);
+                }
+            }
             return st.q_krc_cmd_rad;
         }
+        self.measured = true;
         st.krc_timestamp_s = msr.intf.timestamp as f64;
         st.fri_state = msr.intf.state as u32;
         st.fri_quality = msr.intf.quality as u32;
@@ -1327,8 +1348,9 @@ impl ServoCore {
 
     /// Encodes the CMD: positions, control-mode flags and gains, the KRL handshake.
     fn write_cmd(&mut self, msr: &Msr, q_out: &JointVector) {
-        let want_cmd =
-            self.p.request_command_mode && !(self.shutting_down && self.phase == Phase::Idle);
+        let want_cmd = self.p.request_command_mode
+            && !(self.shutting_down && self.phase == Phase::Idle)
+            && (self.input_ok || self.state.servo_mode == servo_mode::COMMAND);
         self.state.command_mode_requested = want_cmd as u32;
         let c = &mut self.cmd;
         self.send_seq = self.send_seq.wrapping_add(1);
@@ -2386,6 +2408,34 @@ mod tests {
         let c = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
         assert_eq!(core.state().servo_mode, servo_mode::MIRROR);
         assert_eq!(c.cmd.jnt_pos, good.cmd.jnt_pos);
+    }
+
+    #[test]
+    fn bad_msrs_from_the_start_never_request_command_mode_and_mirror_the_krc() {
+        let p = params();
+        let mut core = ServoCore::new(p);
+        let mut q = VecDeque::new();
+        let mut k = FakeKrc::new();
+        k.msr.intf.state = FRI_STATE_MON;
+        k.msr.intf.desired_cmd_sample_time = (T * 1.25) as f32;
+        let q0 = k.q;
+        for _ in 0..20 {
+            let c = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+            let s = core.state();
+            assert_eq!(s.command_mode_requested, 0);
+            assert_eq!(s.servo_mode, servo_mode::MIRROR);
+            for j in 0..JOINTS {
+                assert_eq!(
+                    c.cmd.jnt_pos[j], q0[j] as f32,
+                    "the KRC's own command, not 0"
+                );
+            }
+            k.fill();
+        }
+        // the first good MSR: command mode is asked for
+        k.msr.intf.desired_cmd_sample_time = T as f32;
+        core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(core.state().command_mode_requested, 1);
     }
 
     // ---- contact monitor ----------------------------------------------------------------
