@@ -577,7 +577,7 @@ impl Default for ContactsConfig {
             approach_speed_mps: 0.05,
             hand_radius_m: 0.04,
             hand_ahead_m: 0.03,
-            hand_stiffness_n_per_m: 500.0,
+            hand_stiffness_n_per_m: 1500.0,
             hand_damping_n_s_per_m: 10.0,
             hold_s: 2.0,
         }
