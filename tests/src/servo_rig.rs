@@ -1,7 +1,9 @@
 //! A real `fri-servo` process driven by an in-test lockstep KRC (`fri_servo::testkit::FakeKrc`)
 //! plus a [`MotionClient`] (no `sim/clock`: the test steps the KRC itself), for
 //! `tests/tests/servo_*.rs`. Commands go out raw ([`MotionClient::send_raw`]): these tests give
-//! the servo exactly what they mean to, ids and leases included.
+//! the servo exactly what they mean to, ids and leases included — except that a command sent
+//! with `valid_until_robot_time_ns = u64::MAX` ("no expiry") is kept alive by the rig
+//! ([`RawKeepAlive`]), since the servo caps every lease at `servo.lease_max_s`.
 
 use crate::{Proc, bin, config_path, temp_path, unique_prefix};
 use anyhow::{Result, anyhow};
@@ -12,10 +14,49 @@ use shared_types::fri::Cmd;
 use shared_types::ipc::{IpcSetup, create_node};
 use shared_types::kinematics::JointVector;
 use shared_types::motion::MotionCommand;
-use shared_types::state::RobotState;
+use shared_types::state::{RobotState, motion_result};
+use std::collections::HashSet;
 use std::path::PathBuf;
 use std::time::Duration;
 use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus, MotionTicket};
+
+/// Keeps the motions of raw commands sent with `valid_until_robot_time_ns = u64::MAX` alive
+/// (a `KeepAlive` with a 0.5 s lease every 0.1 s of robot time while one runs): the tests mean
+/// "no expiry" by it, and the servo caps every lease at `servo.lease_max_s`.
+#[derive(Debug, Default)]
+pub struct RawKeepAlive {
+    ids: HashSet<u64>,
+    last_ns: u64,
+}
+
+impl RawKeepAlive {
+    /// Lease of the keep-alives, ns.
+    pub const LEASE_NS: u64 = 500_000_000;
+    /// Robot time between keep-alives, ns.
+    pub const EVERY_NS: u64 = 100_000_000;
+
+    /// Notes a command before it is sent.
+    pub fn sent(&mut self, c: &MotionCommand) {
+        if c.valid_until_robot_time_ns == u64::MAX && c.carries_knots() {
+            self.ids.insert(c.id);
+        }
+    }
+
+    /// Sends the keep-alive due for state `s`, if any.
+    pub fn tick(&mut self, motion: &mut MotionClient, s: &RobotState) {
+        let kept = self.ids.contains(&s.active_id) || self.ids.contains(&s.chain_last_id);
+        if s.result != motion_result::RUNNING
+            || !kept
+            || s.robot_time_ns < self.last_ns.saturating_add(Self::EVERY_NS)
+        {
+            return;
+        }
+        self.last_ns = s.robot_time_ns;
+        let id = motion.next_id();
+        let k = MotionCommand::keep_alive(id, s.active_id, s.robot_time_ns + Self::LEASE_NS);
+        motion.send_raw(&k).expect("keep-alive");
+    }
+}
 
 /// Servo process + fake KRC + motion client on a unique prefix.
 pub struct ServoRig {
@@ -37,6 +78,8 @@ pub struct ServoRig {
     pub last_state: Option<RobotState>,
     /// The motion client.
     pub motion: MotionClient,
+    keep: RawKeepAlive,
+    steps: u64,
     _node: Node<ipc::Service>,
 }
 
@@ -92,6 +135,8 @@ impl ServoRig {
             commanded: Vec::new(),
             last_state: None,
             motion,
+            keep: RawKeepAlive::default(),
+            steps: 0,
             _node: node,
         };
         if !rig.krc.step_until(500, |k| k.in_command_mode()) {
@@ -110,11 +155,16 @@ impl ServoRig {
         self.motion.next_id()
     }
 
-    /// One lockstep cycle; records the commanded joints.
+    /// One lockstep cycle; records the commanded joints (and every 25 cycles looks at the
+    /// state for the keep-alives of [`RawKeepAlive`]).
     pub fn step(&mut self) -> Option<Cmd> {
         let c = self.krc.step();
         if let Some(c) = &c {
             self.commanded.push(c.cmd.jnt_pos.map(|v| v as f64));
+        }
+        self.steps += 1;
+        if self.steps.is_multiple_of(25) {
+            self.state();
         }
         c
     }
@@ -122,6 +172,9 @@ impl ServoRig {
     /// Newest published state (drains the subscriber).
     pub fn state(&mut self) -> Option<RobotState> {
         self.last_state = self.motion.poll();
+        if let Some(s) = self.last_state {
+            self.keep.tick(&mut self.motion, &s);
+        }
         self.last_state
     }
 
@@ -147,6 +200,7 @@ impl ServoRig {
 
     /// Sends a command.
     pub fn send(&mut self, c: MotionCommand) {
+        self.keep.sent(&c);
         self.motion.send_raw(&c).expect("send motion command");
     }
 

@@ -1,8 +1,10 @@
 //! A real `fri-servo` and a real `robot-sim run --clock lockstep` on a unique prefix, with a
 //! [`MotionClient`] that is a lockstep-clock participant: robot time advances one cycle per
-//! [`SimRig::tick`] and holds in between.
+//! [`SimRig::tick`] and holds in between. A raw command sent with `valid_until_robot_time_ns =
+//! u64::MAX` ("no expiry" in these tests) is kept alive by the rig, since the servo caps every
+//! lease at `servo.lease_max_s` ([`RawKeepAlive`]).
 
-use crate::servo_rig::start_servo;
+use crate::servo_rig::{RawKeepAlive, start_servo};
 use crate::{Proc, bin, config_path, temp_path, unique_prefix};
 use anyhow::{Result, anyhow};
 use iceoryx2::prelude::*;
@@ -36,6 +38,7 @@ pub struct SimRig {
     pub states: Vec<RobotState>,
     /// The motion client (lockstep participant).
     pub motion: MotionClient,
+    keep: RawKeepAlive,
     _node: Node<ipc::Service>,
 }
 
@@ -70,6 +73,11 @@ pub fn start_sim(
 impl SimRig {
     /// Starts everything and waits until the servo commands the simulated KRC.
     pub fn start(tag: &str, config: Option<PathBuf>) -> Result<Self> {
+        Self::start_with(tag, config, &[])
+    }
+
+    /// [`SimRig::start`] with extra `robot-sim run` arguments.
+    pub fn start_with(tag: &str, config: Option<PathBuf>, sim_args: &[&str]) -> Result<Self> {
         let prefix = unique_prefix(tag);
         let config = config.unwrap_or_else(config_path);
         let servo_stats = temp_path(&format!("{prefix}servo.json"));
@@ -83,7 +91,7 @@ impl SimRig {
             MotionClientOptions::from_config(&cfg, "servo-sim-test"),
         )?;
         let (servo, port) = start_servo(&prefix, &config, &servo_stats, 0)?;
-        let sim = start_sim(&prefix, &config, port, &sim_stats, &[])?;
+        let sim = start_sim(&prefix, &config, port, &sim_stats, sim_args)?;
         let mut rig = Self {
             servo,
             sim,
@@ -94,6 +102,7 @@ impl SimRig {
             sim_stats,
             states: Vec::new(),
             motion,
+            keep: RawKeepAlive::default(),
             _node: node,
         };
         rig.wait(Duration::from_secs(60), |s| {
@@ -123,7 +132,11 @@ impl SimRig {
             Err(e) => panic!("{e}"),
         }
         self.record();
-        self.motion.latest().copied()
+        let latest = self.motion.latest().copied();
+        if let Some(s) = &latest {
+            self.keep.tick(&mut self.motion, s);
+        }
+        latest
     }
 
     /// Ticks until `pred` holds (or the wall-time timeout).
@@ -147,6 +160,7 @@ impl SimRig {
     /// wall time) and waits until the servo consumed it.
     pub fn send_and_wait(&mut self, c: MotionCommand) -> RobotState {
         let id = c.id;
+        self.keep.sent(&c);
         self.motion.send_raw(&c).expect("send");
         std::thread::sleep(Duration::from_millis(2));
         self.wait(Duration::from_secs(20), |s| {
@@ -157,6 +171,7 @@ impl SimRig {
 
     /// Sends without waiting.
     pub fn send(&mut self, c: MotionCommand) {
+        self.keep.sent(&c);
         self.motion.send_raw(&c).expect("send");
     }
 

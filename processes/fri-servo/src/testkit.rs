@@ -256,6 +256,16 @@ impl FakeKrc {
         self.servo = SocketAddr::from(([127, 0, 0, 1], port));
     }
 
+    /// Points the KRC at another servo address.
+    pub fn set_servo_addr(&mut self, addr: SocketAddr) {
+        self.servo = addr;
+    }
+
+    /// The address the KRC sends from.
+    pub fn local_addr(&self) -> std::io::Result<SocketAddr> {
+        self.sock.local_addr()
+    }
+
     /// Steps until `pred` holds (or `max` cycles); returns whether it held.
     pub fn step_until(&mut self, max: usize, mut pred: impl FnMut(&Self) -> bool) -> bool {
         for _ in 0..max {
