@@ -93,7 +93,17 @@ pub struct Task {
     pub finger_thickness_m: f64,
     /// Camera shift of the second frame (base frame), m.
     pub stereo_shift_m: Vector3<f64>,
+    /// The heaviest object the jaws hold against gravity, 2·μ·F/g (`[gripper]
+    /// friction_assumed`, `grip_force_n`), kg: anything heavier slips out, so no held object
+    /// weighs more.
+    pub max_held_mass_kg: f64,
 }
+
+/// The density a held object's payload is estimated with, kg/m³: the middle of what a table
+/// holds (foam 30 … aluminium 2700), near water. The estimate is capped at what the jaws can
+/// hold, so the servo's error in the object's weight stays below that weight.
+pub const NOMINAL_DENSITY_KG_M3: f64 = 1000.0;
+const GRAVITY_MPS2: f64 = 9.81;
 
 impl Task {
     /// The task model of a configuration.
@@ -117,7 +127,20 @@ impl Task {
             opening_max_m: cfg.gripper.opening_max_m,
             finger_thickness_m: cfg.gripper.finger_thickness_m,
             stereo_shift_m: cam_x * cfg.grasp.stereo_baseline_m,
+            max_held_mass_kg: 2.0 * cfg.gripper.friction_assumed * cfg.gripper.grip_force_n
+                / GRAVITY_MPS2,
         })
+    }
+
+    /// The payload a motion with `carry` in the jaws declares to the servo (`MotionCommand`
+    /// `payload_kg`, `payload_com_tool_m`): the held box's volume at
+    /// [`NOMINAL_DENSITY_KG_M3`], at most [`Self::max_held_mass_kg`]; its centre of mass at the
+    /// TCP (the jaws close across the object, and the servo compensates the weight's force,
+    /// which does not depend on where it acts).
+    pub fn payload(&self, carry: &Carry) -> (f64, [f64; 3]) {
+        let volume = carry.width_m.max(0.0) * carry.length_m.max(0.0) * carry.height_m.max(0.0);
+        let mass = (volume * NOMINAL_DENSITY_KG_M3).min(self.max_held_mass_kg);
+        (if mass.is_finite() { mass.max(0.0) } else { 0.0 }, [0.0; 3])
     }
 
     /// TCP pose of joints `q`.

@@ -45,7 +45,13 @@ impl Machine {
                 format!("unable to plan the move since {e}"),
             )
         })?;
-        let cmds = planned.commands(1, 0);
+        let mut cmds = planned.commands(1, 0);
+        if watch_jaws && let Some(carry) = &self.in_hand {
+            let (mass, com) = self.task.payload(carry);
+            for c in &mut cmds {
+                c.set_payload(mass, com);
+            }
+        }
         io.motion.begin(&cmds).map_err(|e| {
             (
                 Failure::ServoFault,

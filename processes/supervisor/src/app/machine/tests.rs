@@ -70,6 +70,8 @@ struct World {
     stopping: Option<(u32, u32)>,
     stop_latched: bool,
     begins: usize,
+    /// Each begun motion: (the payload it declared, kg; whether the jaws held an object).
+    payloads: Vec<(f64, bool)>,
     holds: usize,
     stops: usize,
     acks: usize,
@@ -141,6 +143,7 @@ impl World {
             stopping: None,
             stop_latched: false,
             begins: 0,
+            payloads: Vec::new(),
             holds: 0,
             stops: 0,
             acks: 0,
@@ -495,6 +498,12 @@ impl MotionPort for FakeMotion {
             return Ok(());
         }
         assert!(!w.state.is_moving(), "a motion began while the arm moved");
+        let held = w.objects.iter().any(|o| o.at == Where::Held);
+        assert!(
+            cmds.iter().all(|c| c.payload_kg == cmds[0].payload_kg),
+            "every command of a motion declares the same payload"
+        );
+        w.payloads.push((cmds[0].payload_kg, held));
         let mut knots: Vec<Knot> = Vec::new();
         for c in cmds {
             let off = knots.last().map_or(0.0, |k| k.t_s);
@@ -939,6 +948,19 @@ fn one_object_is_picked_placed_unpacked_and_handed_over() {
     // The events told an observer the same story.
     let w = r.w.borrow();
     assert!(w.events.iter().any(|(k, _)| *k == event_kind::GRASP_PLAN));
+    // The carrying motions declared the object's weight, the others none.
+    let max_held = r.m.task().max_held_mass_kg;
+    assert!(w.payloads.iter().filter(|(_, held)| *held).count() >= 3);
+    for (kg, held) in &w.payloads {
+        if *held {
+            assert!(
+                *kg > 0.0 && *kg <= max_held,
+                "{kg} kg declared with the object held"
+            );
+        } else {
+            assert_eq!(*kg, 0.0, "a payload declared with empty jaws");
+        }
+    }
     assert!(w.events.iter().any(|(k, _)| *k == event_kind::PLACEMENT));
     assert_eq!(
         w.events
