@@ -8,25 +8,13 @@ use std::time::{Duration, Instant};
 use super::br;
 use super::geom::Axis;
 use super::method::Method;
-use super::packer::{Clearance, Grip, Packer, PackerConfig, Placed};
+use super::packer::{Clearance, EPS_M, Grip, Packer, PackerConfig, Placed, StreamBox, fill_stream};
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    Stop,
-    Skip,
-}
+pub use super::packer::Mode;
 
-impl std::str::FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "stop" => Ok(Mode::Stop),
-            "skip" => Ok(Mode::Skip),
-            _ => Err(format!("unknown mode {s:?} (allowed: stop, skip)")),
-        }
-    }
-}
+/// One benchmark length unit (Bischoff–Ratcliff's integer sizes) in metres: the benchmark feeds
+/// the packer metres, as the cell does — a 0.587 × 0.233 m tray, boxes of 25–120 mm, g = 10 mm.
+pub const BR_UNIT_M: f64 = 0.001;
 
 /// How benchmark boxes are gripped under the grip-axis model.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -49,7 +37,7 @@ impl std::str::FromStr for GripMode {
     }
 }
 
-/// One benchmark setting (a column of the summary table).
+/// One benchmark setting (a column of the summary table); `gap` in benchmark units.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Setting {
     pub mode: Mode,
@@ -63,6 +51,9 @@ pub struct Setting {
 pub struct Spec {
     pub classes: Vec<usize>,
     pub instances: u32,
+    /// The first problem number: the benchmark's instances are problems 1..=100; tuning uses
+    /// problems above 100 (the same generator, never the benchmark's instances).
+    pub first_problem: u32,
     pub orders: u32,
     /// (setting, method) pairs, one run each.
     pub runs: Vec<(Setting, Method)>,
@@ -115,6 +106,7 @@ pub struct BenchResult {
     pub wall_s: f64,
     pub classes: Vec<usize>,
     pub instances: u32,
+    pub first_problem: u32,
     pub orders: u32,
 }
 
@@ -130,16 +122,30 @@ pub fn thread_cpu_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// The packer of a setting, in metres with the cell's quantum.
 pub fn packer_config(s: &Setting, method: Method) -> PackerConfig {
     PackerConfig {
-        tray_w: br::CONTAINER[0] as f64,
-        tray_h: br::CONTAINER[1] as f64,
-        gap: s.gap,
+        tray_w: br::CONTAINER[0] as f64 * BR_UNIT_M,
+        tray_h: br::CONTAINER[1] as f64 * BR_UNIT_M,
+        gap: s.gap * BR_UNIT_M,
         clearance: s.clearance,
         rim: s.rim,
         method,
-        eps: 0.0,
+        eps: EPS_M,
     }
+}
+
+/// A benchmark stream (footprints in benchmark units) in metres with the setting's grip.
+pub fn stream_m(s: &Setting, footprints: &[(f64, f64)]) -> Vec<StreamBox> {
+    let grip = bench_grip(s);
+    footprints
+        .iter()
+        .map(|&(w, h)| StreamBox {
+            w: w * BR_UNIT_M,
+            h: h * BR_UNIT_M,
+            grip,
+        })
+        .collect()
 }
 
 /// Grip of a benchmark box with footprint w ≥ h lying along x.
@@ -150,18 +156,13 @@ pub fn bench_grip(s: &Setting) -> Grip {
     }
 }
 
-/// Fills one tray from `stream`; returns (utilisation, boxes placed).
-pub fn fill(p: &mut Packer, stream: &[(f64, f64)], mode: Mode, grip: Grip) -> (f64, usize) {
-    p.reset();
-    for &(w, h) in stream {
-        if p.insert(w, h, grip).is_none() && mode == Mode::Stop {
-            break;
-        }
-    }
+/// Fills one tray from `stream` (metres); returns (utilisation, boxes placed).
+pub fn fill(p: &mut Packer, stream: &[StreamBox], mode: Mode) -> (f64, usize) {
+    fill_stream(p, stream, mode, |_, _| {});
     (p.utilisation(), p.placed().len())
 }
 
-/// The placements of one fill (for tray pictures), in placement order.
+/// The placements (metres) of one fill (for tray pictures), in placement order.
 pub fn fill_placements(
     s: &Setting,
     method: Method,
@@ -173,7 +174,7 @@ pub fn fill_placements(
     let mut stream = br::footprints(&types);
     br::shuffle(&mut stream, class, problem, order);
     let mut p = Packer::new(packer_config(s, method));
-    fill(&mut p, &stream, s.mode, bench_grip(s));
+    fill(&mut p, &stream_m(s, &stream), s.mode);
     p.placed().to_vec()
 }
 
@@ -191,7 +192,7 @@ pub fn run(spec: &Spec) -> BenchResult {
     std::thread::scope(|sc| {
         for _ in 0..threads {
             sc.spawn(|| {
-                let mut stream: Vec<(f64, f64)> = Vec::new();
+                let mut stream: Vec<StreamBox> = Vec::new();
                 let mut cur_run = usize::MAX;
                 let mut packer: Option<Packer> = None;
                 loop {
@@ -202,7 +203,7 @@ pub fn run(spec: &Spec) -> BenchResult {
                     }
                     let ri = u / (nc * np);
                     let ci = (u / np) % nc;
-                    let pi = (u % np) as u32 + 1;
+                    let pi = (u % np) as u32 + spec.first_problem;
                     let (setting, method) = runs[ri];
                     if ri != cur_run {
                         packer = Some(Packer::new(packer_config(&setting, method)));
@@ -211,8 +212,7 @@ pub fn run(spec: &Spec) -> BenchResult {
                     let p = packer.as_mut().expect("packer");
                     let class = spec.classes[ci];
                     let types = br::instance(class, pi).expect("valid class");
-                    let base = br::footprints(&types);
-                    let grip = bench_grip(&setting);
+                    let base = stream_m(&setting, &br::footprints(&types));
                     let mut cell = Cell {
                         min_u: f64::INFINITY,
                         ..Cell::default()
@@ -227,7 +227,7 @@ pub fn run(spec: &Spec) -> BenchResult {
                     }
                     let t = thread_cpu_ns();
                     for o in 0..spec.orders as usize {
-                        let (util, k) = fill(p, &stream[o * n..(o + 1) * n], setting.mode, grip);
+                        let (util, k) = fill(p, &stream[o * n..(o + 1) * n], setting.mode);
                         cell.sum_u += util;
                         cell.min_u = cell.min_u.min(util);
                         cell.sum_boxes += k as f64;
@@ -327,6 +327,7 @@ pub fn run(spec: &Spec) -> BenchResult {
         wall_s,
         classes: spec.classes.clone(),
         instances: spec.instances,
+        first_problem: spec.first_problem,
         orders: spec.orders,
     }
 }

@@ -9,10 +9,8 @@ use super::br;
 use super::geom::Axis;
 use super::method::Method;
 use super::model::check_side;
-use super::packer::{Clearance, Grip, Packer, PackerConfig};
-
-/// Geometric tolerance for metre inputs.
-pub const EPS_M: f64 = 1e-9;
+pub use super::packer::EPS_M;
+use super::packer::{Clearance, Grip, Packer, PackerConfig, StreamBox, fill_stream};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct PlaceArgs {
@@ -31,9 +29,13 @@ pub struct PlaceArgs {
     /// The tray rim needs jaw clearance (default: `[cell.tray] rim`).
     #[arg(long)]
     pub tray_rim: bool,
-    /// Placement method (`best` = the recommended one; default: `[place] method`).
+    /// Placement method (`best` = the recommended one for the mode; default: `[place] method`).
     #[arg(long)]
     pub method: Option<String>,
+    /// `skip`: a box that fits nowhere is reported and the stream continues; `stop`: the fill
+    /// ends there (the benchmark's two fill semantics).
+    #[arg(long, default_value = "skip")]
+    pub mode: String,
     /// JSON list in arrival order of `{"w_m", "h_m", "grip_axis": "x"|"y"}`.
     #[arg(long)]
     pub boxes: PathBuf,
@@ -53,6 +55,8 @@ pub struct BoxIn {
 #[derive(serde::Serialize, Debug, Clone)]
 pub struct PlacementOut {
     pub index: usize,
+    /// False after a `stop` fill ended (the box was not offered to the packer).
+    pub tried: bool,
     pub placed: bool,
     pub x_m: Option<f64>,
     pub y_m: Option<f64>,
@@ -65,6 +69,7 @@ pub struct PlacementOut {
 #[derive(serde::Serialize, Debug, Clone)]
 pub struct PlaceOut {
     pub method: String,
+    pub mode: Mode,
     pub clearance: Clearance,
     pub tray_m: [f64; 2],
     pub jaw_m: f64,
@@ -99,22 +104,44 @@ pub fn resolve_method(name: &str, clearance: Clearance, skip: bool) -> anyhow::R
     }
 }
 
-/// Places a stream of boxes (skip semantics: a box that fits nowhere is reported and the stream
-/// continues).
+/// Places a stream of boxes with the fill semantics of `mode` (the benchmark's code path:
+/// [`fill_stream`]); every box gets an entry, in order.
 pub fn place_stream(
     cfg: PackerConfig,
     boxes: &[BoxIn],
+    mode: Mode,
 ) -> anyhow::Result<(Vec<PlacementOut>, f64)> {
+    cfg.check()?;
     for (i, b) in boxes.iter().enumerate() {
         check_side("w_m", b.w_m).with_context(|| format!("unable to place box {i}"))?;
         check_side("h_m", b.h_m).with_context(|| format!("unable to place box {i}"))?;
     }
+    let stream: Vec<StreamBox> = boxes
+        .iter()
+        .map(|b| StreamBox {
+            w: b.w_m,
+            h: b.h_m,
+            grip: Grip::Fixed(b.grip_axis),
+        })
+        .collect();
+    let not_placed = |i: usize, tried: bool| PlacementOut {
+        index: i,
+        tried,
+        placed: false,
+        x_m: None,
+        y_m: None,
+        w_m: boxes[i].w_m,
+        h_m: boxes[i].h_m,
+        rotated: false,
+        grip_axis: boxes[i].grip_axis,
+    };
     let mut p = Packer::new(cfg);
     let mut out = Vec::with_capacity(boxes.len());
-    for (i, b) in boxes.iter().enumerate() {
-        match p.insert(b.w_m, b.h_m, Grip::Fixed(b.grip_axis)) {
-            Some(pl) => out.push(PlacementOut {
+    let tried = fill_stream(&mut p, &stream, mode, |i, r| {
+        out.push(match r {
+            Some(pl) => PlacementOut {
                 index: i,
+                tried: true,
                 placed: true,
                 x_m: Some(pl.x),
                 y_m: Some(pl.y),
@@ -122,19 +149,11 @@ pub fn place_stream(
                 h_m: pl.h,
                 rotated: pl.rotated,
                 grip_axis: pl.grip_axis,
-            }),
-            None => out.push(PlacementOut {
-                index: i,
-                placed: false,
-                x_m: None,
-                y_m: None,
-                w_m: b.w_m,
-                h_m: b.h_m,
-                rotated: false,
-                grip_axis: b.grip_axis,
-            }),
-        }
-    }
+            },
+            None => not_placed(i, true),
+        })
+    });
+    out.extend((tried..boxes.len()).map(|i| not_placed(i, false)));
     Ok((out, p.utilisation()))
 }
 
@@ -162,10 +181,14 @@ pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
         .parse()
         .map_err(|e: String| anyhow::anyhow!("unable to choose the clearance model since {e}"))?;
     let rim = a.tray_rim || cfg.cell.tray.rim;
+    let mode: Mode = a
+        .mode
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("unable to parse --mode since {e}"))?;
     let method = resolve_method(
         a.method.as_deref().unwrap_or(&cfg.place.method),
         clearance,
-        true,
+        mode == Mode::Skip,
     )?;
     let text = std::fs::read_to_string(&a.boxes)
         .with_context(|| format!("unable to read {}", a.boxes.display()))?;
@@ -185,9 +208,10 @@ pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
         eps: EPS_M,
     };
     let (placements, utilisation) =
-        place_stream(pc, &boxes).with_context(|| format!("in {}", a.boxes.display()))?;
+        place_stream(pc, &boxes, mode).with_context(|| format!("in {}", a.boxes.display()))?;
     let out = PlaceOut {
         method: method.name(),
+        mode,
         clearance,
         tray_m: tray,
         jaw_m: jaw,
@@ -212,7 +236,8 @@ pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
                     "box {:3}: at ({x:.4}, {y:.4}) size {:.4}x{:.4} rotated {} grip {:?}",
                     p.index, p.w_m, p.h_m, p.rotated, p.grip_axis
                 ),
-                _ => println!("box {:3}: does not fit", p.index),
+                _ if p.tried => println!("box {:3}: does not fit", p.index),
+                _ => println!("box {:3}: not tried (the stop fill ended)", p.index),
             }
         }
         println!("utilisation {:.2} %", 100.0 * out.utilisation);
@@ -228,6 +253,10 @@ pub struct BenchArgs {
     /// Instances (problems) per class, 1..=100.
     #[arg(long, default_value_t = 100)]
     pub instances: u32,
+    /// First problem number: 1 = the benchmark's instances (problems 1..=100); tuning runs use
+    /// problems above 100, which the benchmark never contains.
+    #[arg(long, default_value_t = 1)]
+    pub first_problem: u32,
     /// Orderings per instance.
     #[arg(long, default_value_t = 100)]
     pub orders: u32,
@@ -303,6 +332,12 @@ pub fn run_bench(a: &BenchArgs) -> anyhow::Result<()> {
             a.instances
         );
     }
+    if a.first_problem == 0 || a.first_problem > 1_000_000 {
+        bail!(
+            "unable to run since --first-problem {} is not in 1..=1000000",
+            a.first_problem
+        );
+    }
     if a.orders == 0 {
         bail!("unable to run since --orders must be at least 1");
     }
@@ -365,6 +400,7 @@ pub fn run_bench(a: &BenchArgs) -> anyhow::Result<()> {
     let spec = Spec {
         classes,
         instances: a.instances,
+        first_problem: a.first_problem,
         orders: a.orders,
         runs: runs.clone(),
         threads,

@@ -1,5 +1,7 @@
 //! Placement-rule names.
 
+use super::packer::Clearance;
+
 /// The thesis's space-choice objectives.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Objective {
@@ -17,7 +19,43 @@ pub enum Corner {
     One,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// Weights of the tidy score `short·s/T − contact·c/perimeter + dead·dead/area` (every term
+/// dimensionless; see `Packer::choose_tidy`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TidyWeights {
+    pub short: f64,
+    pub contact: f64,
+    pub dead: f64,
+}
+
+impl TidyWeights {
+    /// `tidy` (stop filling) and `tidy-look`'s base rule.
+    pub fn tidy(_clearance: Clearance) -> TidyWeights {
+        TidyWeights {
+            short: 1.0,
+            contact: 150.0 / 233.0,
+            dead: 20.0 / 233.0,
+        }
+    }
+    /// `tidy-fill` (skip filling): more weight on contact and dead strips; under grip-axis,
+    /// neighbours sharing a strip show up as contact, so it weighs contact more.
+    pub fn fill(clearance: Clearance) -> TidyWeights {
+        match clearance {
+            Clearance::Inflate => TidyWeights {
+                short: 1.0,
+                contact: 800.0 / 233.0,
+                dead: 400.0 / 233.0,
+            },
+            Clearance::GripAxis => TidyWeights {
+                short: 1.0,
+                contact: 1200.0 / 233.0,
+                dead: 400.0 / 233.0,
+            },
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Method {
     /// Thesis objective + corner heuristic (`firstfit-4ch`, `bestfit-distance-4ch`, ...).
     Thesis(Objective, Corner),
@@ -41,6 +79,8 @@ pub enum Method {
     /// last home of a seen box size, its k best candidates compete by the frequency-weighted
     /// share of the (16 most frequent) seen sizes that still fit afterwards.
     TidyLook(u8),
+    /// The tidy score with explicit weights (`tidy[short,contact,dead]`, for tuning runs).
+    TidyWith(TidyWeights),
 }
 
 pub const ALL_METHODS: &[&str] = &[
@@ -86,17 +126,18 @@ impl Method {
             Method::TidyFill => "tidy-fill".into(),
             Method::TidyLook(3) => "tidy-look".into(),
             Method::TidyLook(k) => format!("tidy-look{k}"),
+            Method::TidyWith(w) => format!("tidy[{},{},{}]", w.short, w.contact, w.dead),
         }
     }
 
     /// The method we recommend for a setting (`--method best`): skip (reject-lane) filling →
     /// `tidy-fill`; stop filling → `tidy` with inflate (fast: the ≤ 25 µs budget applies there)
     /// and `tidy-look` with grip-axis (its one-step check adds ~1 point for ~2× the time).
-    pub fn best(clearance: super::packer::Clearance, skip: bool) -> Method {
+    pub fn best(clearance: Clearance, skip: bool) -> Method {
         match (skip, clearance) {
             (true, _) => Method::TidyFill,
-            (false, super::packer::Clearance::Inflate) => Method::Tidy,
-            (false, super::packer::Clearance::GripAxis) => Method::TidyLook(3),
+            (false, Clearance::Inflate) => Method::Tidy,
+            (false, Clearance::GripAxis) => Method::TidyLook(3),
         }
     }
 
@@ -128,6 +169,19 @@ impl Method {
                 "tidy" => Some(Method::Tidy),
                 "tidy-fill" => Some(Method::TidyFill),
                 "tidy-look" => Some(Method::TidyLook(3)),
+                x if x.starts_with("tidy[") && x.ends_with(']') => {
+                    let v: Vec<f64> = x[5..x.len() - 1]
+                        .split(',')
+                        .filter_map(|t| t.trim().parse().ok())
+                        .collect();
+                    (v.len() == 3 && v.iter().all(|w| w.is_finite())).then(|| {
+                        Method::TidyWith(TidyWeights {
+                            short: v[0],
+                            contact: v[1],
+                            dead: v[2],
+                        })
+                    })
+                }
                 x if x.starts_with("tidy-look") => x[9..]
                     .parse()
                     .ok()
@@ -138,7 +192,7 @@ impl Method {
         };
         m.ok_or_else(|| {
             format!(
-                "unknown method {s:?} (allowed: best, {})",
+                "unknown method {s:?} (allowed: best, {}, tidy[short,contact,dead])",
                 ALL_METHODS.join(", ")
             )
         })

@@ -49,8 +49,21 @@ pub fn run_setting(r: &RunResult) -> Setting {
     }
 }
 
-/// A tray picture: boxes numbered in placement order, clearance strips of grip-axis boxes.
+/// A tray picture of a benchmark fill (placements in metres, drawn in benchmark units): boxes
+/// numbered in placement order, clearance strips of grip-axis boxes.
 pub fn tray_svg(title: &str, s: &Setting, boxes: &[Placed]) -> String {
+    let u = super::bench::BR_UNIT_M;
+    let boxes: Vec<Placed> = boxes
+        .iter()
+        .map(|b| Placed {
+            x: b.x / u,
+            y: b.y / u,
+            w: b.w / u,
+            h: b.h / u,
+            ..*b
+        })
+        .collect();
+    let boxes = &boxes[..];
     let (tw, th) = (br::CONTAINER[0] as f64, br::CONTAINER[1] as f64);
     let m = s.gap.max(1.0);
     let mut d = Drawing::new(title, -m, -m, tw + m, th + m, 1.6);
@@ -222,10 +235,15 @@ pub fn write(
     let _ = writeln!(md, "Command: `{command}`\n");
     let _ = writeln!(
         md,
-        "Bischoff–Ratcliff classes {:?}, {} instances × {} orderings per class; tray 587×233; \
-         utilisation = real footprint area / tray area. Times are CPU time of one core per fill \
+        "Bischoff–Ratcliff classes {:?}, problems {}..={} × {} orderings per class; tray 587×233 \
+         (fed to the packer in metres: 1 unit = 1 mm, the cell's quantum); utilisation = real footprint area / tray area. Times are CPU time of one core per fill \
          (reset + all inserts); {} threads, wall time of the whole run {:.1} s.\n",
-        res.classes, res.instances, res.orders, res.threads, res.wall_s
+        res.classes,
+        res.first_problem,
+        res.first_problem + res.instances - 1,
+        res.orders,
+        res.threads,
+        res.wall_s
     );
     let _ = writeln!(md, "## Summary (mean over the classes, %)\n");
     let mut hdr = String::from("| method |");

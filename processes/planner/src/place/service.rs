@@ -85,6 +85,7 @@ fn handle_inner(req: &PlaceRequest, cfg: &rt_config::Config) -> anyhow::Result<P
         method,
         eps: EPS_M,
     };
+    pc.check()?;
     let mut packer = Packer::new(pc);
     for (i, b) in req.placed().iter().enumerate() {
         for (f, v) in [("x_m", b.x_m), ("y_m", b.y_m)] {

@@ -9,17 +9,23 @@ use super::checker::{CheckSpec, Violation, check};
 use super::engine::FreeSpace;
 use super::geom::{Axis, Rect};
 use super::method::{ALL_METHODS, Method};
-use super::packer::{Clearance, Grip, Packer, PackerConfig, Placed};
+use super::packer::{Clearance, EPS_M, Grip, Packer, PackerConfig, Placed};
 
+/// Benchmark units (mm) to metres.
+fn mm(v: f64) -> f64 {
+    v * 0.001
+}
+
+/// The benchmark tray in metres; `gap` in mm.
 fn cfg(method: Method, clearance: Clearance, gap: f64, rim: bool) -> PackerConfig {
     PackerConfig {
-        tray_w: 587.0,
-        tray_h: 233.0,
-        gap,
+        tray_w: mm(587.0),
+        tray_h: mm(233.0),
+        gap: mm(gap),
         clearance,
         rim,
         method,
-        eps: 0.0,
+        eps: EPS_M,
     }
 }
 
@@ -102,9 +108,9 @@ proptest! {
                 let mut p = Packer::new(c);
                 for &(a, b, gx) in &boxes {
                     let grip = if free && clearance == Clearance::GripAxis { Grip::Free } else if gx { Grip::Fixed(Axis::X) } else { Grip::Fixed(Axis::Y) };
-                    let _ = p.insert(a as f64, b as f64, grip);
+                    let _ = p.insert(mm(a as f64), mm(b as f64), grip);
                 }
-                let r = check(&spec_of(&c, 0.0), p.placed());
+                let r = check(&spec_of(&c, 1e-12), p.placed());
                 prop_assert!(r.is_ok(), "{} {:?} gap {} rim {}: {:?}", m.name(), clearance, gap, rim, r);
                 for core in p.cores() {
                     prop_assert!(core.check_invariants().is_ok());
@@ -133,6 +139,63 @@ proptest! {
         }
     }
 
+    /// Scale-free: a stream packed at 0.001, 0.01, 1 and 100 m per unit (the same quantum, 1 nm)
+    /// gets the identical placements, scaled, by every method under every clearance model —
+    /// and the identical utilisation, to the bit.
+    #[test]
+    fn placements_are_scale_free(
+        boxes in prop::collection::vec((20u32..121, 20u32..101, 0u8..3), 1..70),
+        gap in prop::sample::select(vec![0u32, 3, 10]),
+        rim in any::<bool>(),
+    ) {
+        let scales = [0.001, 0.01, 1.0, 100.0];
+        for clearance in [Clearance::Inflate, Clearance::GripAxis] {
+            for m in all_methods() {
+                let runs: Vec<(Vec<Option<Placed>>, f64)> = scales.iter().map(|&k| {
+                    let c = PackerConfig {
+                        tray_w: 587.0 * k,
+                        tray_h: 233.0 * k,
+                        gap: gap as f64 * k,
+                        clearance,
+                        rim,
+                        method: m,
+                        eps: EPS_M,
+                    };
+                    let mut p = Packer::new(c);
+                    let out = boxes.iter().map(|&(a, b, gr)| {
+                        let grip = match gr {
+                            0 => Grip::Fixed(Axis::X),
+                            1 => Grip::Fixed(Axis::Y),
+                            _ => Grip::Free,
+                        };
+                        p.insert(a as f64 * k, b as f64 * k, grip).map(|q| Placed {
+                            x: q.x / k,
+                            y: q.y / k,
+                            w: q.w / k,
+                            h: q.h / k,
+                            ..q
+                        })
+                    }).collect();
+                    (out, p.utilisation())
+                }).collect();
+                for (si, run) in runs.iter().enumerate().skip(1) {
+                    prop_assert_eq!(run.1.to_bits(), runs[0].1.to_bits(), "{} {:?} scale {}", m.name(), clearance, scales[si]);
+                    for (i, (a, b)) in run.0.iter().zip(&runs[0].0).enumerate() {
+                        let same = match (a, b) {
+                            (None, None) => true,
+                            (Some(a), Some(b)) => {
+                                a.rotated == b.rotated && a.grip_axis == b.grip_axis
+                                    && [(a.x, b.x), (a.y, b.y), (a.w, b.w), (a.h, b.h)].iter().all(|(u, v)| (u - v).abs() <= 1e-9)
+                            }
+                            _ => false,
+                        };
+                        prop_assert!(same, "{} {:?} scale {} box {}: {:?} vs {:?}", m.name(), clearance, scales[si], i, a, b);
+                    }
+                }
+            }
+        }
+    }
+
     /// Online: the decisions for the first k boxes of a stream do not depend on later boxes.
     #[test]
     fn decisions_are_online(boxes in prop::collection::vec((20u32..121, 20u32..101), 2..50), k in 1usize..50) {
@@ -141,7 +204,7 @@ proptest! {
             for m in all_methods() {
                 let run = |n: usize| {
                     let mut p = Packer::new(cfg(m, clearance, 10.0, false));
-                    boxes[..n].iter().map(|&(a, b)| p.insert(a as f64, b as f64, Grip::Fixed(Axis::Y))).collect::<Vec<_>>()
+                    boxes[..n].iter().map(|&(a, b)| p.insert(mm(a as f64), mm(b as f64), Grip::Fixed(Axis::Y))).collect::<Vec<_>>()
                 };
                 let full = run(boxes.len());
                 let trunc = run(k);
@@ -248,12 +311,12 @@ fn checker_rejects_bad_layouts() {
 #[test]
 fn checker_catches_one_sided_inflation() {
     let s = CheckSpec {
-        tray_w: 587.0,
-        tray_h: 233.0,
-        gap: 10.0,
+        tray_w: mm(587.0),
+        tray_h: mm(233.0),
+        gap: mm(10.0),
         clearance: Clearance::GripAxis,
         rim: false,
-        tol: 0.0,
+        tol: 1e-12,
     };
     let types = super::br::instance(8, 1).unwrap();
     let mut stream = super::br::footprints(&types);
@@ -268,11 +331,11 @@ fn checker_catches_one_sided_inflation() {
         } else {
             (w, h + 10.0)
         };
-        if let Some(q) = p.insert(gw, gh, Grip::Fixed(a)) {
+        if let Some(q) = p.insert(mm(gw), mm(gh), Grip::Fixed(a)) {
             let (rw, rh) = if q.grip_axis == Axis::X {
-                (q.w - 10.0, q.h)
+                (q.w - mm(10.0), q.h)
             } else {
-                (q.w, q.h - 10.0)
+                (q.w, q.h - mm(10.0))
             };
             real.push(Placed { w: rw, h: rh, ..q });
         }
@@ -287,8 +350,14 @@ fn checker_catches_one_sided_inflation() {
 #[test]
 fn tray_full_is_a_normal_answer_and_the_stream_continues() {
     let mut p = Packer::new(cfg(Method::Tidy, Clearance::GripAxis, 10.0, false));
-    assert!(p.insert(600.0, 10.0, Grip::Fixed(Axis::Y)).is_none());
-    assert!(p.insert(100.0, 60.0, Grip::Fixed(Axis::Y)).is_some());
+    assert!(
+        p.insert(mm(600.0), mm(10.0), Grip::Fixed(Axis::Y))
+            .is_none()
+    );
+    assert!(
+        p.insert(mm(100.0), mm(60.0), Grip::Fixed(Axis::Y))
+            .is_some()
+    );
     assert_eq!(p.placed().len(), 1);
 }
 
@@ -298,15 +367,18 @@ fn existing_boxes_block_space() {
     p.add_existing(&Placed {
         x: 0.0,
         y: 0.0,
-        w: 587.0,
-        h: 200.0,
+        w: mm(587.0),
+        h: mm(200.0),
         rotated: false,
         grip_axis: Axis::Y,
     });
     // 33 left above, minus the 10 mm strip of the gripped top side
-    assert!(p.insert(100.0, 24.0, Grip::Fixed(Axis::X)).is_none());
-    let q = p.insert(100.0, 23.0, Grip::Fixed(Axis::X)).unwrap();
-    assert!(q.y >= 210.0);
+    assert!(
+        p.insert(mm(100.0), mm(24.0), Grip::Fixed(Axis::X))
+            .is_none()
+    );
+    let q = p.insert(mm(100.0), mm(23.0), Grip::Fixed(Axis::X)).unwrap();
+    assert!(q.y >= mm(210.0) - 1e-12);
 }
 
 /// Small-sample reproduction of packing.md §4 (BR1-15, 3 instances × 4 orderings): loose bounds,
@@ -323,6 +395,7 @@ fn benchmark_small_sample_is_in_range() {
     let spec = bench::Spec {
         classes: (1..=15).collect(),
         instances: 3,
+        first_problem: 1,
         orders: 4,
         runs: vec![(s, Method::MrBssf), (s, Method::Tidy)],
         threads: 1,
