@@ -298,7 +298,6 @@ pub struct Packer {
     /// Pareto frontier of `seen` per grip.
     frontier: Vec<(f64, f64, Grip)>,
     frontier_backup: Vec<(f64, f64, Grip)>,
-    tmp: Vec<FreeSpace>,
     cands: Vec<(Key, Cand)>,
 }
 
@@ -311,7 +310,7 @@ impl Packer {
             Clearance::GripAxis => 2,
         };
         let cores = (0..n)
-            .map(|_| FreeSpace::new(Rect::new(0.0, 0.0, 1.0, 1.0), 0.0))
+            .map(|_| FreeSpace::new(Rect::new(0.0, 0.0, 1.0, 1.0)))
             .collect();
         let q = |v: f64| (v / cfg.eps).round();
         let mut p = Packer {
@@ -329,7 +328,6 @@ impl Packer {
             seen: Vec::with_capacity(128),
             frontier: Vec::with_capacity(32),
             frontier_backup: Vec::with_capacity(32),
-            tmp: Vec::new(),
             cands: Vec::with_capacity(256),
         };
         p.reset();
@@ -831,93 +829,108 @@ impl Packer {
     /// (neighbours sharing a clearance strip count as contact under grip-axis), and `dead` the
     /// leftover strips narrower than the smallest box side placed so far (plus g under inflate),
     /// as a share of the box's area — strips no later box can use. Every term is dimensionless.
-    /// Ties: long leftover, earlier space, unturned. Branch and bound: contact is only computed
-    /// where its upper bound (the box sides lying on the free space's boundary) could still beat
-    /// the best score so far.
+    /// Ties: long leftover, earlier orientation, earlier space, corner.
     fn choose_tidy(&mut self, wt: TidyWeights) -> Option<Cand> {
+        let mut top = std::mem::take(&mut self.cands);
+        self.tidy_top(wt, 1, &mut top);
+        let r = top.first().map(|c| c.1);
+        self.cands = top;
+        r
+    }
+
+    /// The `k` best tidy candidates in key order into `out`. Branch and bound: the contact is
+    /// only computed where its upper bound (the box sides lying on the free space's boundary)
+    /// could still beat the k-th best so far. The bounds are computed with reciprocals and a
+    /// margin (they only order the search and must not exceed the exact score); the keys of the
+    /// evaluated candidates are exact, so the result is the exact argmin, at every scale.
+    fn tidy_top(&mut self, wt: TidyWeights, k: usize, out: &mut Vec<(Key, Cand)>) {
+        out.clear();
         let m = self.tidy_dead_threshold();
         let t = self.tidy_ref();
-        // pass 1: every fitting (space, orientation) with its score without contact and the
-        // contact's upper bound
+        let ks = wt.short / t;
+        let margin = 1e-9 * (wt.short.abs() + 2.0 * wt.dead.abs() + 2.0 * wt.contact.abs() + 1.0);
         let mut pre = std::mem::take(&mut self.pre);
         pre.clear();
         for (vi, v) in self.variants.iter().enumerate() {
             let core = &self.cores[v.core];
-            let per = 2.0 * (v.w + v.h);
+            let (rw, rh) = (1.0 / v.w, 1.0 / v.h);
+            let kc = wt.contact / (2.0 * (v.w + v.h));
             for (fi, f) in core.free().iter().enumerate() {
-                if !Self::fits(f, v) {
+                let lw = f.w() - v.w;
+                let lh = f.h() - v.h;
+                if lw < 0.0 || lh < 0.0 {
                     continue;
                 }
-                let b = tidy_base(f, v, m, t, &wt);
+                let zw = lw == 0.0;
+                let zh = lh == 0.0;
+                let mut dead = 0.0;
+                if !zw && lw < m {
+                    dead += lw * rw;
+                }
+                if !zh && lh < m {
+                    dead += lh * rh;
+                }
                 // box sides on the boundary of f: one per axis, both if the leftover is zero
-                let ub = v.h * if b.zw { 2.0 } else { 1.0 } + v.w * if b.zh { 2.0 } else { 1.0 };
+                let ub = v.h * if zw { 2.0 } else { 1.0 } + v.w * if zh { 2.0 } else { 1.0 };
                 pre.push(Pre {
-                    lb: b.base - wt.contact * (ub / per),
-                    base: b.base,
-                    per,
-                    long: b.lw.max(b.lh),
-                    vi,
-                    fi,
-                    zw: b.zw,
-                    zh: b.zh,
+                    lb: ks * lw.min(lh) + wt.dead * dead - kc * ub - margin,
+                    vi: vi as u32,
+                    fi: fi as u32,
                 });
             }
         }
-        // pass 2: in order of the lower bound (selection; only a few are ever evaluated), until
-        // no candidate can beat the best
-        let mut best: Option<(Key, Cand)> = None;
+        // in order of the lower bound (selection: only a few are ever evaluated), until no
+        // candidate can beat the k-th best
         while !pre.is_empty() {
             let mut qi = 0;
+            let mut ql = pre[0].lb;
             for (i, p) in pre.iter().enumerate().skip(1) {
-                let b = &pre[qi];
-                if p.lb < b.lb || (p.lb == b.lb && (p.vi, p.fi) < (b.vi, b.fi)) {
+                if p.lb < ql {
                     qi = i;
+                    ql = p.lb;
                 }
             }
             let q = pre.swap_remove(qi);
-            if let Some((bk, _)) = &best
-                && q.lb > bk[0]
-            {
+            if out.len() >= k && q.lb > out[k - 1].0[0] {
                 break;
             }
-            let v = &self.variants[q.vi];
+            let (vi, fi) = (q.vi as usize, q.fi as usize);
+            let v = &self.variants[vi];
             let core = &self.cores[v.core];
-            let f = &core.free()[q.fi];
+            let f = &core.free()[fi];
+            let b = tidy_base(f, v, m, t, &wt);
+            let per = 2.0 * (v.w + v.h);
             let cts = core.corner_contacts(f, v.w, v.h);
             for (c, &ct) in cts.iter().enumerate() {
-                if (c & 1 == 1 && q.zw) || (c & 2 == 2 && q.zh) {
-                    continue;
+                if (c & 1 == 1 && b.zw) || (c & 2 == 2 && b.zh) {
+                    continue; // same position as an earlier corner
                 }
                 let (x, y) = corner_pos(f, c, v.w, v.h);
-                let k = [
-                    q.base - wt.contact * (ct / q.per),
-                    q.long,
-                    q.vi as f64,
-                    q.fi as f64,
+                let key = [
+                    b.base - wt.contact * (ct / per),
+                    b.lw.max(b.lh),
+                    vi as f64,
+                    fi as f64,
                     c as f64,
                     0.0,
                 ];
-                if best.as_ref().is_none_or(|(bk, _)| less(&k, bk)) {
-                    best = Some((k, Cand { vi: q.vi, x, y }));
+                if out.len() < k || less(&key, &out[out.len() - 1].0) {
+                    let at = out.partition_point(|e| less(&e.0, &key));
+                    out.insert(at, (key, Cand { vi, x, y }));
+                    out.truncate(k);
                 }
             }
         }
         self.pre = pre;
-        best.map(|b| b.1)
     }
 }
 
-/// A (space, orientation) pair prepared for the tidy rule's branch and bound.
+/// A (space, orientation) pair with a lower bound of its tidy score.
 #[derive(Clone, Copy, Debug)]
 struct Pre {
     lb: f64,
-    base: f64,
-    per: f64,
-    long: f64,
-    vi: usize,
-    fi: usize,
-    zw: bool,
-    zh: bool,
+    vi: u32,
+    fi: u32,
 }
 
 /// The look rule checks only once the tray is this full (real area / tray area).
@@ -925,6 +938,28 @@ const LOOK_FROM_FILL: f64 = 0.45;
 
 /// The look rule weighs this many of the most frequent seen sizes.
 const LOOK_N: usize = 16;
+
+/// Whether a `w`×`h` box still fits in the free space of `core` once the obstacles `obs` are
+/// added: every maximal free rectangle of the result lies in a piece of an old one cut by the
+/// obstacles (no list is built, nothing is allocated).
+fn fits_after(core: &FreeSpace, obs: &[Rect], w: f64, h: f64) -> bool {
+    fn survives(f: &Rect, obs: &[Rect], w: f64, h: f64) -> bool {
+        if f.w() < w || f.h() < h {
+            return false;
+        }
+        let Some((u, rest)) = obs.split_first() else {
+            return true;
+        };
+        if !f.intersects(u, 0.0) {
+            return survives(f, rest, w, h);
+        }
+        (u.y0 > f.y0 && survives(&Rect::new(f.x0, f.y0, f.x1, u.y0), rest, w, h))
+            || (u.y1 < f.y1 && survives(&Rect::new(f.x0, u.y1, f.x1, f.y1), rest, w, h))
+            || (u.x0 > f.x0 && survives(&Rect::new(f.x0, f.y0, u.x0, f.y1), rest, w, h))
+            || (u.x1 < f.x1 && survives(&Rect::new(u.x1, f.y0, f.x1, f.y1), rest, w, h))
+    }
+    core.free().iter().any(|f| survives(f, obs, w, h))
+}
 
 impl Packer {
     /// The real box (quanta) a candidate would place, and its grip axis.
@@ -940,111 +975,54 @@ impl Packer {
         (r, v.grip)
     }
 
-    /// Could a box of this size (quanta) and grip go anywhere in `cores`?
-    fn fits_in(&self, cores: &[FreeSpace], w: f64, h: f64, grip: Grip) -> bool {
+    /// Could a box of this size (quanta, canonical) and grip still go anywhere once `cand` is
+    /// placed?
+    fn fits_after_cand(&self, cand: &Cand, w: f64, h: f64, grip: Grip) -> bool {
+        let v = self.variants[cand.vi];
+        let (b, ga) = self.real_of(cand);
+        let (obs, n) = self.obstacles_of(ga, b, Rect::from_xywh(cand.x, cand.y, v.w, v.h));
+        let obs = &obs[..n];
+        let mut per_core: [([Rect; 2], usize); 2] = [([b; 2], 0), ([b; 2], 0)];
+        for &(c, r) in obs {
+            let e = &mut per_core[c];
+            e.0[e.1] = r;
+            e.1 += 1;
+        }
+        let ok = |core: usize, vw: f64, vh: f64| {
+            let (rs, n) = &per_core[core];
+            fits_after(&self.cores[core], &rs[..*n], vw, vh)
+        };
         let g = self.g;
-        let ok =
-            |c: &FreeSpace, vw: f64, vh: f64| c.free().iter().any(|f| f.w() >= vw && f.h() >= vh);
         match self.cfg.clearance {
-            Clearance::Inflate => ok(&cores[0], w + g, h + g) || ok(&cores[0], h + g, w + g),
+            Clearance::Inflate => ok(0, w + g, h + g) || ok(0, h + g, w + g),
             Clearance::GripAxis => match grip {
-                Grip::Fixed(a) => {
-                    ok(&cores[a.index()], w, h) || ok(&cores[a.other().index()], h, w)
-                }
-                Grip::Free => {
-                    ok(&cores[0], w, h)
-                        || ok(&cores[0], h, w)
-                        || ok(&cores[1], w, h)
-                        || ok(&cores[1], h, w)
-                }
+                Grip::Fixed(a) => ok(a.index(), w, h) || ok(a.other().index(), h, w),
+                Grip::Free => ok(0, w, h) || ok(0, h, w) || ok(1, w, h) || ok(1, h, w),
             },
         }
     }
 
-    /// Tidy with a one-step check: among the `k` best tidy candidates, prefer the one after which
-    /// the largest share of the box sizes seen (frequency-weighted) still fits somewhere.
+    /// Tidy with a one-step check: once the tray is 45 % full, if tidy's choice would leave no
+    /// room for some size on the frontier of the sizes seen, the `k` best tidy candidates
+    /// compete by the frequency-weighted share of the (16 most frequent) seen sizes that still
+    /// fit afterwards; ties keep tidy's order.
     fn choose_tidy_look(&mut self, wt: TidyWeights, k: usize) -> Option<Cand> {
-        let first = self.choose_tidy(wt)?;
-        // early on nothing is at risk
-        if self.fill < LOOK_FROM_FILL {
+        let mut top = std::mem::take(&mut self.cands);
+        let look = self.fill >= LOOK_FROM_FILL;
+        self.tidy_top(wt, if look { k.max(1) } else { 1 }, &mut top);
+        let Some(&(_, first)) = top.first() else {
+            self.cands = top;
+            return None;
+        };
+        if !look
+            || self
+                .frontier
+                .iter()
+                .all(|&(w, h, g)| self.fits_after_cand(&first, w, h, g))
+        {
+            self.cands = top;
             return Some(first);
         }
-        // quick sufficient test: every frontier size keeps a free rectangle that the new box
-        // does not touch
-        {
-            let v = self.variants[first.vi];
-            let (b, grip) = self.real_of(&first);
-            let (obs, n) = self.obstacles_of(grip, b, Rect::from_xywh(first.x, first.y, v.w, v.h));
-            let obs = &obs[..n];
-            let gi = self.g;
-            let inflate = self.cfg.clearance == Clearance::Inflate;
-            let survives = |core: usize, vw: f64, vh: f64| {
-                self.cores[core].free().iter().any(|f| {
-                    f.w() >= vw
-                        && f.h() >= vh
-                        && !obs.iter().any(|(c, r)| *c == core && f.intersects(r, 0.0))
-                })
-            };
-            let all = self.frontier.iter().all(|&(w, h, grip)| {
-                if inflate {
-                    survives(0, w + gi, h + gi) || survives(0, h + gi, w + gi)
-                } else {
-                    match grip {
-                        Grip::Fixed(a) => {
-                            survives(a.index(), w, h) || survives(a.other().index(), h, w)
-                        }
-                        Grip::Free => {
-                            survives(0, w, h)
-                                || survives(0, h, w)
-                                || survives(1, w, h)
-                                || survives(1, h, w)
-                        }
-                    }
-                }
-            });
-            if all {
-                return Some(first);
-            }
-        }
-        let m = self.tidy_dead_threshold();
-        let t = self.tidy_ref();
-        let mut cands = std::mem::take(&mut self.cands);
-        cands.clear();
-        for (vi, v) in self.variants.iter().enumerate() {
-            let core = &self.cores[v.core];
-            let per = 2.0 * (v.w + v.h);
-            for (fi, f) in core.free().iter().enumerate() {
-                if !Self::fits(f, v) {
-                    continue;
-                }
-                let b = tidy_base(f, v, m, t, &wt);
-                let cts = core.corner_contacts(f, v.w, v.h);
-                for (c, &ct) in cts.iter().enumerate() {
-                    if (c & 1 == 1 && b.zw) || (c & 2 == 2 && b.zh) {
-                        continue;
-                    }
-                    let (x, y) = corner_pos(f, c, v.w, v.h);
-                    let key = [
-                        b.base - wt.contact * (ct / per),
-                        b.lw.max(b.lh),
-                        vi as f64,
-                        fi as f64,
-                        c as f64,
-                        0.0,
-                    ];
-                    cands.push((key, Cand { vi, x, y }));
-                }
-            }
-        }
-        cands.sort_unstable_by(|a, b| {
-            if less(&a.0, &b.0) {
-                std::cmp::Ordering::Less
-            } else if less(&b.0, &a.0) {
-                std::cmp::Ordering::Greater
-            } else {
-                std::cmp::Ordering::Equal
-            }
-        });
         // the most frequent seen sizes first; a total order, so the choice depends only on the
         // multiset of sizes on the tray (a rebuilt packer decides the same)
         self.seen.sort_unstable_by(|a, b| {
@@ -1056,36 +1034,21 @@ impl Packer {
         });
         let nmax = self.seen.len().min(LOOK_N);
         let total: u32 = self.seen[..nmax].iter().map(|s| s.count).sum();
-        let mut best: Option<(f64, Cand)> = None;
-        let mut tmp = std::mem::take(&mut self.tmp);
-        for (_, cand) in cands.iter().take(k) {
-            let v = self.variants[cand.vi];
-            let (b, grip) = self.real_of(cand);
-            let (obs, n) = self.obstacles_of(grip, b, Rect::from_xywh(cand.x, cand.y, v.w, v.h));
-            tmp.resize_with(self.cores.len(), || {
-                FreeSpace::new(Rect::new(0.0, 0.0, 1.0, 1.0), 0.0)
-            });
-            for (t, c) in tmp.iter_mut().zip(&self.cores) {
-                t.clone_from(c);
-            }
-            for &(c, r) in &obs[..n] {
-                tmp[c].add_obstacle(r);
-            }
+        let mut best: Option<(u32, Cand)> = None;
+        for (_, cand) in &top {
             let fit: u32 = self.seen[..nmax]
                 .iter()
-                .filter(|s| self.fits_in(&tmp, s.w, s.h, s.grip))
+                .filter(|s| self.fits_after_cand(cand, s.w, s.h, s.grip))
                 .map(|s| s.count)
                 .sum();
-            let frac = fit as f64 / total.max(1) as f64;
-            if best.as_ref().is_none_or(|(bf, _)| frac > *bf) {
-                best = Some((frac, *cand));
+            if best.as_ref().is_none_or(|(bf, _)| fit > *bf) {
+                best = Some((fit, *cand));
             }
-            if frac >= 1.0 {
+            if fit >= total {
                 break;
             }
         }
-        self.tmp = tmp;
-        self.cands = cands;
+        self.cands = top;
         best.map(|b| b.1)
     }
 }

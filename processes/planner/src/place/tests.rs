@@ -49,7 +49,7 @@ fn all_methods() -> Vec<Method> {
 
 #[test]
 fn engine_keeps_maximal_disjoint_free_list() {
-    let mut s = FreeSpace::new(Rect::new(0.0, 0.0, 100.0, 50.0), 0.0);
+    let mut s = FreeSpace::new(Rect::new(0.0, 0.0, 100.0, 50.0));
     s.add_obstacle(Rect::new(10.0, 10.0, 20.0, 20.0)); // inside: 4 pieces
     assert_eq!(s.free().len(), 4);
     s.check_invariants().unwrap();
@@ -74,7 +74,7 @@ proptest! {
     #[test]
     fn engine_invariants_over_random_obstacles(obs in prop::collection::vec((0u32..60, 0u32..30, 1u32..25, 1u32..15), 1..25)) {
         let tray = Rect::new(0.0, 0.0, 60.0, 30.0);
-        let mut s = FreeSpace::new(tray, 0.0);
+        let mut s = FreeSpace::new(tray);
         let mut rs = Vec::new();
         for (x, y, w, h) in obs {
             let r = Rect::from_xywh(x as f64, y as f64, w as f64, h as f64);
