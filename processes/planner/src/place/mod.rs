@@ -14,6 +14,7 @@ pub mod model;
 pub mod packer;
 pub mod report;
 pub mod service;
+pub mod set;
 
 pub use geom::{Axis, Rect};
 pub use method::Method;

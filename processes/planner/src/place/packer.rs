@@ -278,6 +278,19 @@ struct Seen {
     count: u32,
 }
 
+/// A bottom-left-stable position of a box ([`Packer::corner_positions`]): the placement and
+/// the engine data to commit it exactly ([`Packer::place_corner`]).
+#[derive(Clone, Copy, Debug)]
+pub struct CornerAt {
+    pub placed: Placed,
+    v: Variant,
+    x: f64,
+    y: f64,
+    wq: f64,
+    hq: f64,
+}
+
+#[derive(Clone)]
 pub struct Packer {
     cfg: PackerConfig,
     /// Tray and gap in quanta.
@@ -558,29 +571,117 @@ impl Packer {
             }
             return None;
         };
-        let v = self.variants[cand.vi];
+        let at = self.corner_at(self.variants[cand.vi], cand.x, cand.y, w, h, wq, hq);
+        self.place_corner(&at);
+        Some(at.placed)
+    }
+
+    /// The placement of variant `v` at engine position (`cx`, `cy`).
+    #[allow(clippy::too_many_arguments)]
+    fn corner_at(
+        &self,
+        v: Variant,
+        cx: f64,
+        cy: f64,
+        w: f64,
+        h: f64,
+        wq: f64,
+        hq: f64,
+    ) -> CornerAt {
         let g = self.g;
         let (x, y) = match self.cfg.clearance {
-            Clearance::Inflate => (cand.x + g / 2.0, cand.y + g / 2.0),
-            Clearance::GripAxis => (cand.x, cand.y),
+            Clearance::Inflate => (cx + g / 2.0, cy + g / 2.0),
+            Clearance::GripAxis => (cx, cy),
         };
         // the real sizes exactly as given (turned), not recomputed from the grid
         let (rw, rh) = if v.rotated { (h, w) } else { (w, h) };
-        let p = Placed {
-            x: self.unq(x),
-            y: self.unq(y),
-            w: rw,
-            h: rh,
-            rotated: v.rotated,
-            grip_axis: v.grip,
+        CornerAt {
+            placed: Placed {
+                x: self.unq(x),
+                y: self.unq(y),
+                w: rw,
+                h: rh,
+                rotated: v.rotated,
+                grip_axis: v.grip,
+            },
+            v,
+            x: cx,
+            y: cy,
+            wq,
+            hq,
+        }
+    }
+
+    /// Puts a box at a position from [`Packer::corner_positions`] of this packer's state (no rule,
+    /// no look-rule statistics).
+    pub fn place_corner(&mut self, at: &CornerAt) {
+        let v = at.v;
+        let (qw, qh) = if v.rotated {
+            (at.hq, at.wq)
+        } else {
+            (at.wq, at.hq)
         };
-        let (qw, qh) = if v.rotated { (hq, wq) } else { (wq, hq) };
+        let (x, y) = match self.cfg.clearance {
+            Clearance::Inflate => (at.x + self.g / 2.0, at.y + self.g / 2.0),
+            Clearance::GripAxis => (at.x, at.y),
+        };
         self.commit(
-            &p,
+            &at.placed,
             Rect::from_xywh(x, y, qw, qh),
-            Rect::from_xywh(cand.x, cand.y, v.w, v.h),
+            Rect::from_xywh(at.x, at.y, v.w, v.h),
         );
-        Some(p)
+    }
+
+    /// Appends every bottom-left-stable position of a box of real size `w`×`h` (unturned) with
+    /// grip `grip`, both turns: the min corner of every maximal free rectangle it fits in. Any
+    /// valid layout can be pushed left and down until every box is blocked on both sides; then
+    /// each box sits at such a corner of the boxes blocking it, so placing boxes in a suitable
+    /// order at these positions reaches every layout up to that push.
+    pub fn corner_positions(&mut self, w: f64, h: f64, grip: Grip, out: &mut Vec<CornerAt>) {
+        let (wq, hq) = (self.q(w).max(1.0), self.q(h).max(1.0));
+        self.build_variants(wq, hq, grip);
+        for vi in 0..self.variants.len() {
+            let v = self.variants[vi];
+            for fi in 0..self.cores[v.core].free().len() {
+                let f = self.cores[v.core].free()[fi];
+                if Self::fits(&f, &v) {
+                    out.push(self.corner_at(v, f.x0, f.y0, w, h, wq, hq));
+                }
+            }
+        }
+    }
+
+    /// Area (quanta²) of the largest box that could still go on the tray: the largest maximal
+    /// free rectangle of any engine, less the inflation.
+    pub fn largest_piece_q2(&self) -> i128 {
+        let g = match self.cfg.clearance {
+            Clearance::Inflate => self.g,
+            Clearance::GripAxis => 0.0,
+        };
+        let mut best = 0i128;
+        for c in &self.cores {
+            for f in c.free() {
+                let w = (f.w() - g).max(0.0) as i128;
+                let h = (f.h() - g).max(0.0) as i128;
+                best = best.max(w * h);
+            }
+        }
+        best
+    }
+
+    /// [`Packer::largest_piece_q2`] in the caller's unit squared.
+    pub fn largest_piece(&self) -> f64 {
+        self.largest_piece_q2() as f64 * self.cfg.eps * self.cfg.eps
+    }
+
+    /// Tray and gap in quanta (`[w, h, g]`).
+    pub fn grid(&self) -> [f64; 3] {
+        [self.tw, self.th, self.g]
+    }
+
+    /// A length in quanta (rounded to the grid).
+    pub fn quanta(&self, v: f64) -> f64 {
+        self.q(v)
     }
 
     /// Marks a box that is already on the tray (e.g. from the supervisor's ledger) as occupied,
