@@ -19,6 +19,9 @@ enum Cmd {
     Serve(planner::serve::ServeArgs),
     /// Place a stream of boxes on the tray (online, skip semantics); JSON with --json.
     Place(planner::place::cli::PlaceArgs),
+    /// Plan a whole set of boxes on the tray (which, in which order, turns and slots); JSON
+    /// with --json.
+    PlaceSet(planner::place::cli::PlaceSetArgs),
     /// The placement benchmark on Bischoff–Ratcliff classes; writes report.json/md and SVGs.
     PlaceBench(planner::place::cli::BenchArgs),
     /// Print a generated Bischoff–Ratcliff instance as [[d0, d1, d2, count], ...].
@@ -35,6 +38,7 @@ fn run() -> anyhow::Result<()> {
         Cmd::Grasp(a) => planner::grasp::cli::run(&a),
         Cmd::Serve(a) => planner::serve::run(&a),
         Cmd::Place(a) => planner::place::cli::run_place(&a),
+        Cmd::PlaceSet(a) => planner::place::cli::run_place_set(&a),
         Cmd::PlaceBench(a) => planner::place::cli::run_bench(&a),
         Cmd::BrInstance(a) => planner::place::cli::run_br_instance(&a),
     }

@@ -44,6 +44,8 @@ pub struct PlaceArgs {
     pub json: bool,
 }
 
+const BOXES_FORMAT: &str = r#"a list of {"w_m", "h_m", "grip_axis": "x"|"y"}"#;
+
 #[derive(serde::Deserialize, Debug, Clone, Copy)]
 #[serde(deny_unknown_fields)]
 pub struct BoxIn {
@@ -164,23 +166,49 @@ fn load_config(path: &Option<PathBuf>) -> anyhow::Result<rt_config::Config> {
     }
 }
 
-pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
-    let cfg = load_config(&a.config)?;
-    let tray = match &a.tray_m {
+/// The tray, jaw, clearance model and rim of a `planner place`/`place-set` run: flags over the
+/// config.
+fn tray_setup(
+    cfg: &rt_config::Config,
+    tray_m: &Option<String>,
+    jaw_m: Option<f64>,
+    clearance: &Option<String>,
+    tray_rim: bool,
+) -> anyhow::Result<([f64; 2], f64, Clearance, bool)> {
+    let tray = match tray_m {
         Some(s) => parse_tray(s)?,
         None => cfg.cell.tray.size_m,
     };
-    let jaw = a.jaw_m.unwrap_or(cfg.gripper.finger_thickness_m);
+    let jaw = jaw_m.unwrap_or(cfg.gripper.finger_thickness_m);
     if !(jaw.is_finite() && (0.0..=0.1).contains(&jaw)) {
         bail!("unable to use --jaw-m {jaw} since it must be in [0, 0.1] m");
     }
-    let clearance: Clearance = a
-        .clearance
+    let clearance: Clearance = clearance
         .as_deref()
         .unwrap_or(&cfg.place.clearance)
         .parse()
         .map_err(|e: String| anyhow::anyhow!("unable to choose the clearance model since {e}"))?;
-    let rim = a.tray_rim || cfg.cell.tray.rim;
+    Ok((tray, jaw, clearance, tray_rim || cfg.cell.tray.rim))
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(
+    path: &std::path::Path,
+    expected: &str,
+) -> anyhow::Result<T> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("unable to read {}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "unable to parse {} since {e} (expected {expected})",
+            path.display()
+        )
+    })
+}
+
+pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
+    let cfg = load_config(&a.config)?;
+    let (tray, jaw, clearance, rim) =
+        tray_setup(&cfg, &a.tray_m, a.jaw_m, &a.clearance, a.tray_rim)?;
     let mode: Mode = a
         .mode
         .parse()
@@ -190,14 +218,7 @@ pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
         clearance,
         mode == Mode::Skip,
     )?;
-    let text = std::fs::read_to_string(&a.boxes)
-        .with_context(|| format!("unable to read {}", a.boxes.display()))?;
-    let boxes: Vec<BoxIn> = serde_json::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "unable to parse {} since {e} (expected a list of {{\"w_m\", \"h_m\", \"grip_axis\": \"x\"|\"y\"}})",
-            a.boxes.display()
-        )
-    })?;
+    let boxes: Vec<BoxIn> = read_json(&a.boxes, BOXES_FORMAT)?;
     let pc = PackerConfig {
         tray_w: tray[0],
         tray_h: tray[1],
@@ -242,6 +263,260 @@ pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
         }
         println!("utilisation {:.2} %", 100.0 * out.utilisation);
     }
+    Ok(())
+}
+
+#[derive(clap::Args, Debug, Clone)]
+pub struct PlaceSetArgs {
+    /// tidyarm config (tray, jaw thickness, clearance model, start-layout method).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Tray floor size `WxH` in metres (default: `[cell.tray] size_m`).
+    #[arg(long)]
+    pub tray_m: Option<String>,
+    /// Jaw thickness g in metres (default: `[gripper] finger_thickness_m`).
+    #[arg(long)]
+    pub jaw_m: Option<f64>,
+    /// `inflate` or `grip-axis` (default: `[place] clearance`).
+    #[arg(long)]
+    pub clearance: Option<String>,
+    /// The tray rim needs jaw clearance (default: `[cell.tray] rim`).
+    #[arg(long)]
+    pub tray_rim: bool,
+    /// The online rule of the search's start layout (`best` = the skip mode's; default:
+    /// `[place] method`).
+    #[arg(long)]
+    pub method: Option<String>,
+    /// JSON list of the set's boxes `{"w_m", "h_m", "grip_axis": "x"|"y"}` (as on the table).
+    #[arg(long)]
+    pub boxes: PathBuf,
+    /// JSON list of the boxes already on the tray `{"x_m", "y_m", "w_m", "h_m", "grip_axis"}`.
+    #[arg(long)]
+    pub placed: Option<PathBuf>,
+    /// Index of the gripped box: it must be in the plan and comes first.
+    #[arg(long)]
+    pub gripped: Option<usize>,
+    /// Search node budget (default: 300 000 up to 10 boxes, 30 000 beyond; 20 000 once every
+    /// box has a slot).
+    #[arg(long)]
+    pub nodes: Option<u64>,
+    /// Print the result as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(serde::Deserialize, Debug, Clone, Copy)]
+#[serde(deny_unknown_fields)]
+pub struct PlacedIn {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub w_m: f64,
+    pub h_m: f64,
+    pub grip_axis: Axis,
+}
+
+#[derive(serde::Serialize, Debug, Clone)]
+pub struct SetSlotOut {
+    pub index: usize,
+    pub placed: bool,
+    /// Position in the pick order.
+    pub pick: Option<usize>,
+    pub x_m: Option<f64>,
+    pub y_m: Option<f64>,
+    /// Size on the tray (after the turn).
+    pub w_m: f64,
+    pub h_m: f64,
+    pub rotated: bool,
+    pub grip_axis: Axis,
+}
+
+#[derive(serde::Serialize, Debug, Clone)]
+pub struct PlaceSetOut {
+    pub method: String,
+    pub clearance: Clearance,
+    pub tray_m: [f64; 2],
+    pub jaw_m: f64,
+    pub tray_rim: bool,
+    pub n_boxes: usize,
+    pub n_placed: usize,
+    /// `n_placed` is proved the most that fit (all placed, or the search completed): the rest
+    /// cannot fit beside them.
+    pub proved: bool,
+    /// The search completed (the free piece is the largest too).
+    pub complete: bool,
+    pub nodes: u64,
+    /// Input indices in pick order.
+    pub order: Vec<usize>,
+    /// Input indices of the boxes that do not go on the tray.
+    pub left_out: Vec<usize>,
+    pub slots: Vec<SetSlotOut>,
+    pub utilisation: f64,
+    /// Area of the largest box that could still go on the tray, m².
+    pub largest_piece_m2: f64,
+}
+
+/// Plans a set through [`super::set::plan_set`] and lays the answer out per box.
+pub fn place_set(
+    cfg: PackerConfig,
+    placed: &[PlacedIn],
+    boxes: &[BoxIn],
+    gripped: Option<usize>,
+    nodes: Option<u64>,
+) -> anyhow::Result<PlaceSetOut> {
+    for (i, b) in placed.iter().enumerate() {
+        for (f, v) in [("x_m", b.x_m), ("y_m", b.y_m)] {
+            if !v.is_finite() {
+                bail!("unable to plan the set since placed box {i} has {f} = {v}");
+            }
+        }
+        check_side("w_m", b.w_m).with_context(|| format!("placed box {i}"))?;
+        check_side("h_m", b.h_m).with_context(|| format!("placed box {i}"))?;
+    }
+    for (i, b) in boxes.iter().enumerate() {
+        check_side("w_m", b.w_m).with_context(|| format!("unable to plan box {i}"))?;
+        check_side("h_m", b.h_m).with_context(|| format!("unable to plan box {i}"))?;
+    }
+    let existing: Vec<super::Placed> = placed
+        .iter()
+        .map(|b| super::Placed {
+            x: b.x_m,
+            y: b.y_m,
+            w: b.w_m,
+            h: b.h_m,
+            rotated: false,
+            grip_axis: b.grip_axis,
+        })
+        .collect();
+    let set: Vec<super::set::SetBox> = boxes
+        .iter()
+        .map(|b| super::set::SetBox {
+            w: b.w_m,
+            h: b.h_m,
+            grip: b.grip_axis,
+        })
+        .collect();
+    let plan = super::set::plan_set(cfg, &existing, &set, gripped, nodes)?;
+    let slots = boxes
+        .iter()
+        .enumerate()
+        .map(|(i, b)| {
+            let pick = plan.order.iter().position(|&o| o == i);
+            match plan.slots[i] {
+                Some(p) => SetSlotOut {
+                    index: i,
+                    placed: true,
+                    pick,
+                    x_m: Some(p.x),
+                    y_m: Some(p.y),
+                    w_m: p.w,
+                    h_m: p.h,
+                    rotated: p.rotated,
+                    grip_axis: p.grip_axis,
+                },
+                None => SetSlotOut {
+                    index: i,
+                    placed: false,
+                    pick: None,
+                    x_m: None,
+                    y_m: None,
+                    w_m: b.w_m,
+                    h_m: b.h_m,
+                    rotated: false,
+                    grip_axis: b.grip_axis,
+                },
+            }
+        })
+        .collect();
+    Ok(PlaceSetOut {
+        method: cfg.method.name(),
+        clearance: cfg.clearance,
+        tray_m: [cfg.tray_w, cfg.tray_h],
+        jaw_m: cfg.gap,
+        tray_rim: cfg.rim,
+        n_boxes: boxes.len(),
+        n_placed: plan.n_placed,
+        proved: plan.proved,
+        complete: plan.complete,
+        nodes: plan.nodes,
+        left_out: (0..boxes.len())
+            .filter(|&i| plan.slots[i].is_none())
+            .collect(),
+        order: plan.order,
+        slots,
+        utilisation: plan.utilisation,
+        largest_piece_m2: plan.largest_piece,
+    })
+}
+
+pub fn run_place_set(a: &PlaceSetArgs) -> anyhow::Result<()> {
+    let cfg = load_config(&a.config)?;
+    let (tray, jaw, clearance, rim) =
+        tray_setup(&cfg, &a.tray_m, a.jaw_m, &a.clearance, a.tray_rim)?;
+    let method = resolve_method(
+        a.method.as_deref().unwrap_or(&cfg.place.method),
+        clearance,
+        true,
+    )?;
+    let boxes: Vec<BoxIn> = read_json(&a.boxes, BOXES_FORMAT)?;
+    let placed: Vec<PlacedIn> = match &a.placed {
+        Some(p) => read_json(
+            p,
+            r#"a list of {"x_m", "y_m", "w_m", "h_m", "grip_axis": "x"|"y"}"#,
+        )?,
+        None => Vec::new(),
+    };
+    let pc = PackerConfig {
+        tray_w: tray[0],
+        tray_h: tray[1],
+        gap: jaw,
+        clearance,
+        rim,
+        method,
+        eps: EPS_M,
+    };
+    let out = place_set(pc, &placed, &boxes, a.gripped, a.nodes)
+        .with_context(|| format!("in {}", a.boxes.display()))?;
+    if a.json {
+        println!("{}", serde_json::to_string(&out)?);
+        return Ok(());
+    }
+    println!(
+        "clearance {} tray {}x{} m jaw {} m: {} of {} boxes ({}), {} nodes",
+        clearance.name(),
+        tray[0],
+        tray[1],
+        jaw,
+        out.n_placed,
+        out.n_boxes,
+        if out.proved {
+            "proved the most that fit"
+        } else {
+            "best found, not proved"
+        },
+        out.nodes
+    );
+    for &i in &out.order {
+        let s = &out.slots[i];
+        println!(
+            "pick {}: box {:3} at ({:.4}, {:.4}) size {:.4}x{:.4} rotated {} grip {:?}",
+            s.pick.unwrap_or(0),
+            i,
+            s.x_m.unwrap_or(f64::NAN),
+            s.y_m.unwrap_or(f64::NAN),
+            s.w_m,
+            s.h_m,
+            s.rotated,
+            s.grip_axis
+        );
+    }
+    for &i in &out.left_out {
+        println!("box {i:3}: not on the tray");
+    }
+    println!(
+        "utilisation {:.2} %, largest free piece {:.1} cm²",
+        100.0 * out.utilisation,
+        out.largest_piece_m2 * 1e4
+    );
     Ok(())
 }
 

@@ -14,7 +14,8 @@
 //! is cut when its count plus the most remaining boxes that fit (by the free area left) cannot
 //! beat the best found; the largest free piece only shrinks as boxes are added, so it bounds
 //! the tie-break too. The search starts from the online rule's layout (the boxes largest first)
-//! and stops after a node budget: then the answer is the best found, not proved.
+//! and stops after a node budget: then the answer is the best found, and its count is proved
+//! only if every box has a slot.
 //!
 //! Layout validity under the pairwise clearance models does not depend on the order the boxes
 //! are put down, so the pick order is free; the plan lists the gripped box (if any) first, then
@@ -26,8 +27,10 @@ use super::packer::{Clearance, ConfigError, CornerAt, Grip, Packer, PackerConfig
 /// Sets up to this many boxes get the exact search's node budget by default.
 pub const EXACT_MAX: usize = 10;
 /// Default node budgets: exact (≤ [`EXACT_MAX`] boxes) and heuristic (more).
-pub const NODES_EXACT: u64 = 1_000_000;
+pub const NODES_EXACT: u64 = 300_000;
 pub const NODES_HEURISTIC: u64 = 30_000;
+/// Once every box has a slot, the search for a larger free piece stops after this many nodes.
+pub const NODES_POLISH: u64 = 20_000;
 
 /// One box of the set: its real size as it lies on the table (unturned) and its grip axis.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -66,10 +69,12 @@ pub struct SetPlan {
     pub largest_piece: f64,
     /// Real area of the tray's boxes (the existing ones and the plan's) / tray area.
     pub utilisation: f64,
-    /// The search completed: no layout (of this clearance model) holds more of the boxes, or as
-    /// many with a larger free piece. With `n_placed` < the set's size this proves the rest
-    /// cannot fit.
+    /// `n_placed` is proved the most that fit (every box placed, or the search completed: no
+    /// layout of this clearance model holds more). With `n_placed` < the set's size this proves
+    /// the rest cannot fit beside them.
     pub proved: bool,
+    /// The search completed: also no layout with as many boxes has a larger free piece.
+    pub complete: bool,
     /// Search nodes visited.
     pub nodes: u64,
 }
@@ -185,7 +190,8 @@ impl Search<'_> {
         self.nodes += 1;
         let piece = p.largest_piece_q2();
         self.record(p, piece);
-        if self.nodes >= self.budget {
+        let all = self.best.as_ref().is_some_and(|b| b.n == self.boxes.len());
+        if self.nodes >= self.budget || (all && self.nodes >= NODES_POLISH) {
             self.aborted = true;
             return;
         }
@@ -254,7 +260,7 @@ impl Search<'_> {
 /// Plans the set `boxes` on a tray that already holds `existing`. `must`: the index of a box
 /// that has to be in the plan (the gripped one; it comes first in the pick order; if it fits
 /// nowhere the plan is empty). `nodes`: the search budget (`None`: [`NODES_EXACT`] up to
-/// [`EXACT_MAX`] boxes, [`NODES_HEURISTIC`] beyond). `cfg.method` is the rule of the start layout.
+/// [`EXACT_MAX`] boxes, [`NODES_HEURISTIC`] beyond; [`NODES_POLISH`] once all have a slot). `cfg.method` is the rule of the start layout.
 pub fn plan_set(
     cfg: PackerConfig,
     existing: &[Placed],
@@ -377,7 +383,7 @@ pub fn plan_set(
     }
     let mut used = vec![false; sorted.len()];
     s.dfs(&base, avail, &mut used);
-    let proved = !s.aborted;
+    let complete = !s.aborted;
     let nodes_used = s.nodes;
     let best = s.best.unwrap_or(Best {
         n: 0,
@@ -406,7 +412,8 @@ pub fn plan_set(
         n_placed: best.n,
         largest_piece: best.piece as f64 * e * e,
         utilisation: best.util,
-        proved,
+        proved: complete || best.n == boxes.len(),
+        complete,
         nodes: nodes_used,
     })
 }

@@ -166,7 +166,7 @@ proptest! {
             .into_iter()
             .collect();
         let plan = plan_set(c, &existing, &boxes, must, None).unwrap();
-        prop_assert!(plan.proved, "small sets are searched to the end ({} nodes)", plan.nodes);
+        prop_assert!(plan.proved, "small sets are proved ({} nodes)", plan.nodes);
         check_plan(&c, &existing, &boxes, &plan);
         let want = exhaustive(&c, &existing, &boxes, must);
         prop_assert_eq!(Some(plan.n_placed).filter(|&n| n > 0 || must.is_none()), want);
