@@ -44,7 +44,9 @@ use shared_types::grasp::{
 };
 use shared_types::ipc::IpcError;
 use shared_types::place::{
-    PLANNER_PLACE, PlaceRequest, PlaceResponse, PlaceService, PlaceStatus, open_planner_place,
+    CLEARANCE_CONFIG, PLACE_KIND_SET, PLACE_KIND_SET_GRIPPED, PLACE_MAX_BOXES, PLACE_SET_MAX_BOXES,
+    PLANNER_PLACE, PlaceObject, PlaceRequest, PlaceResponse, PlaceService, PlaceStatus, PlacedBox,
+    open_planner_place,
 };
 
 /// Wall time between a request that could not be answered yet and its resend.
@@ -126,6 +128,18 @@ pub enum PlannerError {
         /// The planner's reason text.
         reason: String,
     },
+    /// A set request lists more entries than the request can carry.
+    #[error(
+        "unable to plan the tray since {what} lists {n} entries, more than the {max} a request carries"
+    )]
+    TooMany {
+        /// `placed` or `set`.
+        what: &'static str,
+        /// Entries given.
+        n: usize,
+        /// Capacity.
+        max: usize,
+    },
     /// The answer's status code is unknown (a planner of another version).
     #[error(
         "unable to read the answer to request {request_id} on {service} since its status {code} is unknown"
@@ -189,6 +203,35 @@ impl PendingGrasp {
     pub fn request_id(&self) -> u64 {
         self.request.request_id
     }
+}
+
+/// The `planner/place` request for a set ([`PlannerClient::request_place_set`]).
+pub fn place_set_request(
+    placed: &[PlacedBox],
+    set: &[PlaceObject],
+    gripped: Option<&PlaceObject>,
+) -> Result<PlaceRequest, PlannerError> {
+    for (what, n, max) in [
+        ("placed", placed.len(), PLACE_MAX_BOXES),
+        ("set", set.len(), PLACE_SET_MAX_BOXES),
+    ] {
+        if n > max {
+            return Err(PlannerError::TooMany { what, n, max });
+        }
+    }
+    let mut req = PlaceRequest {
+        clearance: CLEARANCE_CONFIG,
+        kind: if gripped.is_some() {
+            PLACE_KIND_SET_GRIPPED
+        } else {
+            PLACE_KIND_SET
+        },
+        object: gripped.copied().unwrap_or_default(),
+        ..PlaceRequest::default()
+    };
+    req.set_placed(placed);
+    req.set_set(set);
+    Ok(req)
 }
 
 /// A placement request in flight.
@@ -469,6 +512,28 @@ impl PlannerClient {
             attempts: 1,
             flight,
         })
+    }
+
+    /// Sends a set request (look-once tray planning, with the planner's `[place]` clearance
+    /// model): `set`, the models of the objects still to pick, planned as a whole beside
+    /// `placed`, the boxes on the tray; with `gripped`, that object is planned first and the
+    /// answer's single fields are its placement and gripper poses (as for
+    /// [`PlannerClient::request_place`]), the `set` slots the plan for the others. Poll it with
+    /// [`PlannerClient::poll_place`]; `TrayFull` is a normal answer (`set_proved` says whether the
+    /// count left out is proved).
+    pub fn request_place_set(
+        &mut self,
+        placed: &[PlacedBox],
+        set: &[PlaceObject],
+        gripped: Option<&PlaceObject>,
+        now_robot_ns: u64,
+        timeout_s: f64,
+    ) -> Result<PendingPlace, PlannerError> {
+        self.request_place(
+            place_set_request(placed, set, gripped)?,
+            now_robot_ns,
+            timeout_s,
+        )
     }
 
     /// `None` while the answer is not there yet; then once `Some`: the placement (`Placed` or
@@ -836,6 +901,41 @@ mod tests {
             matches!(&e, PlannerError::Refused { reason, .. } if reason == "object size is NaN"),
             "{e}"
         );
+
+        // a set request carries its kind, boxes and objects
+        let obj = PlaceObject {
+            size_m: [0.05, 0.04],
+            ..PlaceObject::default()
+        };
+        let on_tray = PlacedBox {
+            w_m: 0.1,
+            h_m: 0.1,
+            ..PlacedBox::default()
+        };
+        let mut p = c
+            .request_place_set(&[on_tray], &[obj, obj], Some(&obj), 5, 1.0)
+            .unwrap();
+        let got = fake.serve_place(|r| PlaceResponse {
+            request_id: r.request_id,
+            status: PlaceStatus::Placed as u32,
+            n_set: r.n_set,
+            n_set_placed: r.n_set,
+            ..PlaceResponse::default()
+        });
+        assert_eq!(got[0].kind, PLACE_KIND_SET_GRIPPED);
+        assert_eq!(got[0].set(), &[obj, obj]);
+        assert_eq!(got[0].placed(), &[on_tray]);
+        assert_eq!(got[0].object, obj);
+        let r = until_answer(|| c.poll_place(&mut p, 5)).unwrap();
+        assert_eq!(r.n_set_placed, 2);
+        assert_eq!(
+            place_set_request(&[], &[obj], None).unwrap().kind,
+            PLACE_KIND_SET
+        );
+        assert!(matches!(
+            place_set_request(&[], &[obj; PLACE_SET_MAX_BOXES + 1], None),
+            Err(PlannerError::TooMany { what: "set", .. })
+        ));
 
         let mut p = c.request_place(PlaceRequest::default(), 5, 1.0).unwrap();
         let _held = fake.place.receive().unwrap().expect("request arrived");

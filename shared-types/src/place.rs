@@ -22,6 +22,18 @@ pub const PLACE_REASON_BYTES: usize = 160;
 pub const GRIP_AXIS_X: u32 = 0;
 pub const GRIP_AXIS_Y: u32 = 1;
 
+/// Request kinds: one object by the online rule (the default), a whole set
+/// ([`PlaceRequest::set`]: which boxes go on the tray, their pick order, turns and slots), or the
+/// gripped object (`object`, placed first, its placement in the response's single fields) with
+/// the set of the objects still to come.
+pub const PLACE_KIND_ONE: u32 = 0;
+pub const PLACE_KIND_SET: u32 = 1;
+pub const PLACE_KIND_SET_GRIPPED: u32 = 2;
+/// Most objects in a set request.
+pub const PLACE_SET_MAX_BOXES: usize = 32;
+/// [`SetSlot::pick`] of a box that does not go on the tray.
+pub const PICK_NONE: u32 = u32::MAX;
+
 /// Clearance model codes; `CONFIG` = use the planner's `[place] clearance`.
 pub const CLEARANCE_CONFIG: u32 = 0;
 pub const CLEARANCE_INFLATE: u32 = 1;
@@ -39,6 +51,27 @@ pub struct PlacedBox {
     /// [`GRIP_AXIS_X`] or [`GRIP_AXIS_Y`].
     pub grip_axis: u32,
     pub _pad: u32,
+}
+
+/// The plan for one box of a set request.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("tidyarm::v1::SetSlot")]
+#[repr(C)]
+pub struct SetSlot {
+    /// The box on the tray (tray frame, minimum corner and size after the turn); 0 if not placed.
+    pub x_m: f64,
+    pub y_m: f64,
+    pub w_m: f64,
+    pub h_m: f64,
+    /// 1 if the box goes on the tray.
+    pub placed: u32,
+    /// 1 if turned by 90°.
+    pub rotated: u32,
+    /// Grip axis after the turn.
+    pub grip_axis: u32,
+    /// Position in the pick order (0 = first; with [`PLACE_KIND_SET_GRIPPED`] the gripped object
+    /// is 0 and the set starts at 1), [`PICK_NONE`] if not placed.
+    pub pick: u32,
 }
 
 /// The new object's model (pickup table frame), as the grasp planner saw it.
@@ -75,6 +108,13 @@ pub struct PlaceRequest {
     pub n_placed: u32,
     pub placed: [PlacedBox; PLACE_MAX_BOXES],
     pub object: PlaceObject,
+    /// One of the `PLACE_KIND_*` codes.
+    pub kind: u32,
+    /// Number of valid entries in `set`.
+    pub n_set: u32,
+    /// The objects to plan as a whole (set kinds), as the grasp planner saw them (each one's
+    /// box and grip axis on the tray follow from its model and planned grasp, as for `object`).
+    pub set: [PlaceObject; PLACE_SET_MAX_BOXES],
 }
 
 impl Default for PlaceRequest {
@@ -88,6 +128,9 @@ impl Default for PlaceRequest {
             n_placed: 0,
             placed: [PlacedBox::default(); PLACE_MAX_BOXES],
             object: PlaceObject::default(),
+            kind: PLACE_KIND_ONE,
+            n_set: 0,
+            set: [PlaceObject::default(); PLACE_SET_MAX_BOXES],
         }
     }
 }
@@ -112,6 +155,25 @@ impl PlaceRequest {
     /// The valid placed boxes (at most [`PLACE_MAX_BOXES`]).
     pub fn placed(&self) -> &[PlacedBox] {
         &self.placed[..(self.n_placed as usize).min(PLACE_MAX_BOXES)]
+    }
+    /// Sets the boxes already on the tray; returns how many were taken (at most
+    /// [`PLACE_MAX_BOXES`]).
+    pub fn set_placed(&mut self, boxes: &[PlacedBox]) -> usize {
+        let n = boxes.len().min(PLACE_MAX_BOXES);
+        self.placed[..n].copy_from_slice(&boxes[..n]);
+        self.n_placed = n as u32;
+        n
+    }
+    /// The valid set objects (at most [`PLACE_SET_MAX_BOXES`]).
+    pub fn set(&self) -> &[PlaceObject] {
+        &self.set[..(self.n_set as usize).min(PLACE_SET_MAX_BOXES)]
+    }
+    /// Sets the set's objects; returns how many were taken (at most [`PLACE_SET_MAX_BOXES`]).
+    pub fn set_set(&mut self, objects: &[PlaceObject]) -> usize {
+        let n = objects.len().min(PLACE_SET_MAX_BOXES);
+        self.set[..n].copy_from_slice(&objects[..n]);
+        self.n_set = n as u32;
+        n
     }
 }
 
@@ -159,6 +221,18 @@ pub struct PlaceResponse {
     pub compute_ns: u64,
     /// NUL-padded reason for `Error` (and "tray full" text).
     pub reason: [u8; PLACE_REASON_BYTES],
+    /// Set kinds: entries of `set` (one per request set box), how many go on the tray (the
+    /// gripped object not counted), and whether that count is proved the most that fit (1) and
+    /// the search completed (1).
+    pub n_set: u32,
+    pub n_set_placed: u32,
+    pub set_proved: u32,
+    pub set_complete: u32,
+    /// Area of the largest box that could still go on the tray after the plan, m².
+    pub set_piece_m2: f64,
+    /// Search nodes visited.
+    pub set_nodes: u64,
+    pub set: [SetSlot; PLACE_SET_MAX_BOXES],
 }
 
 impl Default for PlaceResponse {
@@ -181,6 +255,13 @@ impl Default for PlaceResponse {
             utilisation: 0.0,
             compute_ns: 0,
             reason: [0; PLACE_REASON_BYTES],
+            n_set: 0,
+            n_set_placed: 0,
+            set_proved: 0,
+            set_complete: 0,
+            set_piece_m2: 0.0,
+            set_nodes: 0,
+            set: [SetSlot::default(); PLACE_SET_MAX_BOXES],
         }
     }
 }
@@ -202,6 +283,10 @@ impl PlaceResponse {
             .position(|&c| c == 0)
             .unwrap_or(PLACE_REASON_BYTES);
         String::from_utf8_lossy(&self.reason[..n]).into_owned()
+    }
+    /// The valid set slots (at most [`PLACE_SET_MAX_BOXES`]).
+    pub fn set_slots(&self) -> &[SetSlot] {
+        &self.set[..(self.n_set as usize).min(PLACE_SET_MAX_BOXES)]
     }
     pub fn status(&self) -> Option<PlaceStatus> {
         match self.status {
@@ -259,5 +344,19 @@ mod tests {
             ..PlaceRequest::default()
         };
         assert_eq!(r.placed().len(), PLACE_MAX_BOXES);
+        let mut r = PlaceRequest::default();
+        let b = PlaceObject {
+            size_m: [0.05, 0.04],
+            ..PlaceObject::default()
+        };
+        assert_eq!(r.set_set(&[b; 40]), PLACE_SET_MAX_BOXES);
+        assert_eq!(r.set().len(), PLACE_SET_MAX_BOXES);
+        assert_eq!(r.set_set(&[b; 3]), 3);
+        assert_eq!(r.set(), &[b; 3]);
+        let p = PlaceResponse {
+            n_set: 99,
+            ..PlaceResponse::default()
+        };
+        assert_eq!(p.set_slots().len(), PLACE_SET_MAX_BOXES);
     }
 }

@@ -1,4 +1,5 @@
-//! The `planner/place` server: boxes already on the tray + the new object's model → placement.
+//! The `planner/place` server: boxes already on the tray + the new object's model → placement
+//! (the online rule), or + a whole set of objects → the set plan ([`super::set::plan_set`]).
 //! The planner keeps no state between requests: the engine is rebuilt from the request's boxes.
 
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -6,19 +7,29 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use shared_types::place::{
-    CLEARANCE_CONFIG, CLEARANCE_GRIP_AXIS, CLEARANCE_INFLATE, GRIP_AXIS_X, GRIP_AXIS_Y,
-    PLACE_MAX_BOXES, PlaceRequest, PlaceResponse, PlaceStatus, open_planner_place,
+    CLEARANCE_CONFIG, CLEARANCE_GRIP_AXIS, CLEARANCE_INFLATE, GRIP_AXIS_X, GRIP_AXIS_Y, PICK_NONE,
+    PLACE_KIND_ONE, PLACE_KIND_SET, PLACE_KIND_SET_GRIPPED, PLACE_MAX_BOXES, PLACE_SET_MAX_BOXES,
+    PlaceObject, PlaceRequest, PlaceResponse, PlaceStatus, SetSlot, open_planner_place,
 };
 
 use super::cli::{EPS_M, resolve_method};
 use super::geom::Axis;
-use super::model::{ObjectModel, check_side, object_box, placement_poses};
+use super::model::{ObjectBox, ObjectModel, check_side, object_box, placement_poses};
 use super::packer::{Clearance, Grip, Packer, PackerConfig, Placed};
+use super::set::{SetBox, plan_set};
 
 fn axis_code(a: Axis) -> u32 {
     match a {
         Axis::X => GRIP_AXIS_X,
         Axis::Y => GRIP_AXIS_Y,
+    }
+}
+
+fn axis_of(code: u32, what: &str) -> anyhow::Result<Axis> {
+    match code {
+        GRIP_AXIS_X => Ok(Axis::X),
+        GRIP_AXIS_Y => Ok(Axis::Y),
+        c => anyhow::bail!("unable to place since {what} has grip_axis code {c} (0 x, 1 y)"),
     }
 }
 
@@ -86,7 +97,7 @@ fn handle_inner(req: &PlaceRequest, cfg: &rt_config::Config) -> anyhow::Result<P
         eps: EPS_M,
     };
     pc.check()?;
-    let mut packer = Packer::new(pc);
+    let mut existing = Vec::with_capacity(req.placed().len());
     for (i, b) in req.placed().iter().enumerate() {
         for (f, v) in [("x_m", b.x_m), ("y_m", b.y_m)] {
             if !v.is_finite() {
@@ -95,70 +106,180 @@ fn handle_inner(req: &PlaceRequest, cfg: &rt_config::Config) -> anyhow::Result<P
         }
         check_side("w_m", b.w_m).with_context(|| format!("placed box {i}"))?;
         check_side("h_m", b.h_m).with_context(|| format!("placed box {i}"))?;
-        let grip_axis = match b.grip_axis {
-            GRIP_AXIS_X => Axis::X,
-            GRIP_AXIS_Y => Axis::Y,
-            c => anyhow::bail!(
-                "unable to place since placed box {i} has grip_axis code {c} (0 x, 1 y)"
-            ),
-        };
-        packer.add_existing(&Placed {
+        existing.push(Placed {
             x: b.x_m,
             y: b.y_m,
             w: b.w_m,
             h: b.h_m,
             rotated: false,
-            grip_axis,
+            grip_axis: axis_of(b.grip_axis, &format!("placed box {i}"))?,
         });
     }
-    let o = &req.object;
-    let model = ObjectModel {
+    let mut r = PlaceResponse {
+        request_id: req.request_id,
+        ..PlaceResponse::default()
+    };
+    match req.kind {
+        PLACE_KIND_ONE => {
+            let ob = object_box(&model_of(&req.object))?;
+            let mut packer = Packer::new(pc);
+            for e in &existing {
+                packer.add_existing(e);
+            }
+            match packer.insert(ob.w_m, ob.h_m, Grip::Fixed(ob.grip_axis)) {
+                None => tray_full(&mut r, &ob, packer.utilisation()),
+                Some(p) => placed(&mut r, &ob, &req.object, &p, packer.utilisation(), cfg),
+            }
+        }
+        PLACE_KIND_SET | PLACE_KIND_SET_GRIPPED => {
+            let gripped = req.kind == PLACE_KIND_SET_GRIPPED;
+            if req.n_set as usize > PLACE_SET_MAX_BOXES {
+                anyhow::bail!(
+                    "unable to plan the set since n_set = {} exceeds {PLACE_SET_MAX_BOXES}",
+                    req.n_set
+                );
+            }
+            let ob = if gripped {
+                Some(object_box(&model_of(&req.object))?)
+            } else {
+                None
+            };
+            let mut boxes: Vec<SetBox> = ob
+                .iter()
+                .map(|o| SetBox {
+                    w: o.w_m,
+                    h: o.h_m,
+                    grip: o.grip_axis,
+                })
+                .collect();
+            for (i, o) in req.set().iter().enumerate() {
+                let b = object_box(&model_of(o)).with_context(|| format!("set object {i}"))?;
+                boxes.push(SetBox {
+                    w: b.w_m,
+                    h: b.h_m,
+                    grip: b.grip_axis,
+                });
+            }
+            let plan = plan_set(pc, &existing, &boxes, gripped.then_some(0), None)?;
+            let off = gripped as usize;
+            r.n_set = req.set().len() as u32;
+            r.n_set_placed = (plan.n_placed - plan.slots[..off].iter().flatten().count()) as u32;
+            r.set_proved = plan.proved as u32;
+            r.set_complete = plan.complete as u32;
+            r.set_piece_m2 = plan.largest_piece;
+            r.set_nodes = plan.nodes;
+            for (k, slot) in plan.slots[off..].iter().enumerate() {
+                let pick = plan
+                    .order
+                    .iter()
+                    .position(|&o| o == k + off)
+                    .map_or(PICK_NONE, |p| p as u32);
+                r.set[k] = match slot {
+                    Some(p) => SetSlot {
+                        x_m: p.x,
+                        y_m: p.y,
+                        w_m: p.w,
+                        h_m: p.h,
+                        placed: 1,
+                        rotated: p.rotated as u32,
+                        grip_axis: axis_code(p.grip_axis),
+                        pick,
+                    },
+                    None => SetSlot {
+                        w_m: boxes[k + off].w,
+                        h_m: boxes[k + off].h,
+                        grip_axis: axis_code(boxes[k + off].grip),
+                        pick: PICK_NONE,
+                        ..SetSlot::default()
+                    },
+                };
+            }
+            let proof = if plan.proved { "proved" } else { "not proved" };
+            match (ob, plan.slots.first().copied().flatten()) {
+                (Some(ob), Some(p)) if gripped => {
+                    placed(&mut r, &ob, &req.object, &p, plan.utilisation, cfg);
+                    if r.n_set_placed < r.n_set {
+                        r.set_reason(&format!(
+                            "{} of the {} other objects fit beside it ({proof})",
+                            r.n_set_placed, r.n_set
+                        ));
+                    }
+                }
+                (Some(ob), _) => {
+                    tray_full(&mut r, &ob, plan.utilisation);
+                    r.n_set_placed = 0;
+                }
+                (None, _) => {
+                    r.utilisation = plan.utilisation;
+                    if r.n_set_placed == r.n_set {
+                        r.status = PlaceStatus::Placed as u32;
+                    } else {
+                        r.status = PlaceStatus::TrayFull as u32;
+                        r.set_reason(&format!(
+                            "tray full: {} of the {} objects fit ({proof})",
+                            r.n_set_placed, r.n_set
+                        ));
+                    }
+                }
+            }
+        }
+        k => anyhow::bail!(
+            "unable to place since request kind {k} is unknown (0 one object, 1 set, 2 gripped + set)"
+        ),
+    }
+    Ok(r)
+}
+
+fn model_of(o: &PlaceObject) -> ObjectModel {
+    ObjectModel {
         center_m: o.center_m,
         size_m: o.size_m,
         angle_rad: o.angle_rad,
         grasp_point_m: o.grasp_point_m,
         grasp_yaw_rad: o.grasp_yaw_rad,
         grasp_height_m: o.grasp_height_m,
-    };
-    let ob = object_box(&model)?;
-    let mut r = PlaceResponse {
-        request_id: req.request_id,
-        ..PlaceResponse::default()
-    };
-    match packer.insert(ob.w_m, ob.h_m, Grip::Fixed(ob.grip_axis)) {
-        None => {
-            r.status = PlaceStatus::TrayFull as u32;
-            r.w_m = ob.w_m;
-            r.h_m = ob.h_m;
-            r.grip_axis = axis_code(ob.grip_axis);
-            r.utilisation = packer.utilisation();
-            r.set_reason("tray full: the object's box fits in no free space");
-        }
-        Some(p) => {
-            let t_base_tray = cfg.cell.tray.t_base_tray.isometry();
-            let poses = placement_poses(
-                &ob,
-                o.grasp_height_m,
-                &p,
-                &t_base_tray,
-                cfg.cell.tray.travel_height_m,
-            );
-            r.status = PlaceStatus::Placed as u32;
-            r.x_m = p.x;
-            r.y_m = p.y;
-            r.w_m = p.w;
-            r.h_m = p.h;
-            r.rotated = p.rotated as u32;
-            r.grip_axis = axis_code(p.grip_axis);
-            r.object_turn_rad = poses.object_turn_rad;
-            r.tcp_in_tray_m = poses.tcp_in_tray_m;
-            r.yaw_in_tray_rad = poses.yaw_in_tray_rad;
-            r.place_pose = pose7(&poses.place);
-            r.approach_pose = pose7(&poses.approach);
-            r.utilisation = packer.utilisation();
-        }
     }
-    Ok(r)
+}
+
+fn tray_full(r: &mut PlaceResponse, ob: &ObjectBox, utilisation: f64) {
+    r.status = PlaceStatus::TrayFull as u32;
+    r.w_m = ob.w_m;
+    r.h_m = ob.h_m;
+    r.grip_axis = axis_code(ob.grip_axis);
+    r.utilisation = utilisation;
+    r.set_reason("tray full: the object's box fits in no free space");
+}
+
+/// Fills the single placement (and its gripper poses) of the request's object.
+fn placed(
+    r: &mut PlaceResponse,
+    ob: &ObjectBox,
+    o: &PlaceObject,
+    p: &Placed,
+    utilisation: f64,
+    cfg: &rt_config::Config,
+) {
+    let t_base_tray = cfg.cell.tray.t_base_tray.isometry();
+    let poses = placement_poses(
+        ob,
+        o.grasp_height_m,
+        p,
+        &t_base_tray,
+        cfg.cell.tray.travel_height_m,
+    );
+    r.status = PlaceStatus::Placed as u32;
+    r.x_m = p.x;
+    r.y_m = p.y;
+    r.w_m = p.w;
+    r.h_m = p.h;
+    r.rotated = p.rotated as u32;
+    r.grip_axis = axis_code(p.grip_axis);
+    r.object_turn_rad = poses.object_turn_rad;
+    r.tcp_in_tray_m = poses.tcp_in_tray_m;
+    r.yaw_in_tray_rad = poses.yaw_in_tray_rad;
+    r.place_pose = pose7(&poses.place);
+    r.approach_pose = pose7(&poses.approach);
+    r.utilisation = utilisation;
 }
 
 /// Serves `planner/place` until `stop` is set (polling every millisecond).
