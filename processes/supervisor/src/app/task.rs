@@ -504,11 +504,37 @@ impl Task {
 
 /// The table-frame model of the chosen object for `planner/place`.
 pub fn place_model(r: &GraspResponse, choice: &Choice) -> Result<PlaceModel> {
+    place_model_with(r, choice.object, &choice.candidate)
+}
+
+/// The models of the plan's other objects that have a planned grasp (its first candidate), for
+/// a set request: the tray is planned for everything in view, not one object at a time.
+pub fn other_place_models(
+    r: &GraspResponse,
+    chosen: usize,
+    excluded: &[usize],
+) -> Vec<PlaceObject> {
+    r.objects()
+        .iter()
+        .enumerate()
+        .filter(|(i, o)| {
+            *i != chosen && !excluded.contains(i) && o.planned != 0 && o.n_candidates > 0
+        })
+        .filter_map(|(i, o)| place_model_with(r, i, &o.candidates[0]).ok())
+        .map(|m| m.object)
+        .collect()
+}
+
+fn place_model_with(
+    r: &GraspResponse,
+    object: usize,
+    candidate: &GraspCandidate,
+) -> Result<PlaceModel> {
     let objs = r.objects();
-    let o = objs.get(choice.object).ok_or_else(|| {
+    let o = objs.get(object).ok_or_else(|| {
         anyhow!(
             "the grasp plan has no object {} (of {})",
-            choice.object,
+            object,
             objs.len()
         )
     })?;
@@ -521,7 +547,7 @@ pub fn place_model(r: &GraspResponse, choice: &Choice) -> Result<PlaceModel> {
     if !(size[0] > 1e-4 && size[1] > 1e-4) {
         bail!(
             "the grasp plan's min-area box of object {} is degenerate ({size:?})",
-            choice.object
+            object
         );
     }
     let center = [
@@ -533,8 +559,8 @@ pub fn place_model(r: &GraspResponse, choice: &Choice) -> Result<PlaceModel> {
             center_m: center,
             size_m: size,
             angle_rad: d01[1].atan2(d01[0]),
-            grasp_point_m: [choice.candidate.x_m, choice.candidate.y_m],
-            grasp_yaw_rad: choice.candidate.yaw_rad,
+            grasp_point_m: [candidate.x_m, candidate.y_m],
+            grasp_yaw_rad: candidate.yaw_rad,
             grasp_height_m: 0.0,
         },
         height_m: if o.height_m.is_finite() {

@@ -84,7 +84,8 @@ use serde::Serialize;
 use shared_types::grasp::{GraspResponse, GraspStatus};
 use shared_types::kinematics::{JOINTS, JointVector};
 use shared_types::place::{
-    CLEARANCE_CONFIG, PLACE_MAX_BOXES, PlaceRequest, PlaceResponse, PlaceStatus, PlacedBox,
+    CLEARANCE_CONFIG, PLACE_KIND_SET_GRIPPED, PLACE_MAX_BOXES, PlaceRequest, PlaceResponse,
+    PlaceStatus, PlacedBox,
 };
 use shared_types::state::{RobotState, stop_cause};
 use shared_types::supervisor::{
@@ -96,8 +97,8 @@ use super::ledger::{Ledger, LedgerEntry, Removal};
 use super::ports::{Io, JawsEnd, MotionProgress, PlannerFailure};
 use super::report::{AttemptOutcome, ObjectRow, Phase, PhaseKind};
 use super::task::{
-    Carry, Choice, LET_GO_GAP_M, PlaceModel, RELEASE_GAP_M, TRAY_JAW_GAPS_M, Task, place_model,
-    pose_to7,
+    Carry, Choice, LET_GO_GAP_M, PlaceModel, RELEASE_GAP_M, TRAY_JAW_GAPS_M, Task,
+    other_place_models, place_model, pose_to7,
 };
 use crate::motion::execute::Sample;
 use crate::motion::plan::PlannedMove;

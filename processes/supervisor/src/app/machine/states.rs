@@ -213,14 +213,23 @@ impl Machine {
                 })
             }
             StateKind::PlanPlace => {
-                let Some((_, model)) = self.look.pending else {
+                let Some((choice, model)) = self.look.pending else {
                     return Entry::Go(StateKind::Look);
                 };
+                // The chosen object's slot is planned with everything else in view (the set
+                // packer), so it leaves room for the objects still to come.
+                let others = self.look.plan.as_ref().map_or_else(Vec::new, |plan| {
+                    other_place_models(plan, choice.object, &self.look.excluded)
+                });
                 let mut req = PlaceRequest {
                     clearance: CLEARANCE_CONFIG,
                     object: model.object,
                     ..PlaceRequest::default()
                 };
+                if !others.is_empty() {
+                    req.kind = PLACE_KIND_SET_GRIPPED;
+                    req.set_set(&others);
+                }
                 let placed = self.ledger.entries();
                 if placed.len() > PLACE_MAX_BOXES {
                     self.picking_end = Some(PickingEnd::TrayFull(1));

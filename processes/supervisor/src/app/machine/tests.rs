@@ -102,6 +102,8 @@ struct World {
     grasp_pending: Option<u64>,
     second_pending: bool,
     place_pending: Option<u64>,
+    /// Each placement request: (kind, objects in its set).
+    place_requests: Vec<(u32, u32)>,
     next_slot: usize,
     plans: usize,
     camera_silent: bool,
@@ -168,6 +170,7 @@ impl World {
             grasp_pending: None,
             second_pending: false,
             place_pending: None,
+            place_requests: Vec::new(),
             next_slot: 0,
             plans: 0,
             camera_silent: false,
@@ -664,8 +667,10 @@ impl PlannerPort for FakePlanner {
             }
         }
     }
-    fn request_place(&mut self, _req: PlaceRequest, _now: u64) -> Result<(), PortError> {
-        self.0.borrow_mut().place_pending = Some(1);
+    fn request_place(&mut self, req: PlaceRequest, _now: u64) -> Result<(), PortError> {
+        let mut w = self.0.borrow_mut();
+        w.place_requests.push((req.kind, req.n_set));
+        w.place_pending = Some(1);
         Ok(())
     }
     fn poll_place(&mut self, _now: u64) -> Option<Result<PlaceResponse, PlannerFailure>> {
@@ -1304,6 +1309,25 @@ fn max_objects_ends_picking() {
     assert_eq!(r.settle(300.0), StateKind::Done);
     assert_eq!(r.m.picking_end(), Some(&PickingEnd::MaxObjects(1)));
     assert_eq!(r.m.counts().placed, 1);
+}
+
+#[test]
+fn the_slot_of_the_chosen_object_is_planned_with_the_others_in_view() {
+    let mut r = Rig::new("set", vec![block(0.0, 0.0), block(0.08, 0.06)]);
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(400.0), StateKind::Done);
+    assert_eq!(r.m.counts().placed, 2);
+    let w = r.w.borrow();
+    // The first pick sees two objects: its slot comes from the set packer with the other one;
+    // the last object on the table is placed alone.
+    assert_eq!(
+        w.place_requests.first(),
+        Some(&(shared_types::place::PLACE_KIND_SET_GRIPPED, 1))
+    );
+    assert_eq!(
+        w.place_requests.last(),
+        Some(&(shared_types::place::PLACE_KIND_ONE, 0))
+    );
 }
 
 #[test]
