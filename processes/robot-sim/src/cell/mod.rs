@@ -144,6 +144,10 @@ pub struct Cell {
     /// A finger came down onto this object's top and still stands on it (a top contact, not a
     /// side push, however deep the arm presses).
     on_top: Vec<bool>,
+    /// A finger overlaps this object's footprint from below its top (it is beside the object:
+    /// jaws just opened around it, rising out): it cannot land on the top until it leaves the
+    /// footprint or rises above the top.
+    beside: Vec<bool>,
 }
 
 fn yaw_of(r: &UnitQuaternion<f64>) -> f64 {
@@ -181,6 +185,7 @@ impl Cell {
             pull_n: Vector3::zeros(),
             pushing: vec![false; n],
             on_top: vec![false; n],
+            beside: vec![false; n],
         }
     }
 
@@ -608,7 +613,11 @@ impl Cell {
                 _ => (false, f64::INFINITY),
             };
             let top = self.base_z(self.places[i]) + self.scene.objects[i].height_m;
-            self.on_top[i] = overlapping && (self.on_top[i] || tip_z >= top - 0.005);
+            let below = tip_z < top - 0.005;
+            self.beside[i] =
+                overlapping && !self.on_top[i] && tip_z <= top && (self.beside[i] || below);
+            self.on_top[i] =
+                overlapping && !self.beside[i] && (self.on_top[i] || tip_z >= top - 0.005);
         }
     }
 
@@ -784,6 +793,7 @@ impl Cell {
                     // A top contact: the finger came down on it (tracked per cycle in
                     // `on_top`; the first millimetres before that); deeper is a side push.
                     if d > 0.0
+                        && !self.beside[i]
                         && (self.on_top[i] || d < 0.005)
                         && overlap(&rect, &self.footprint(i))
                     {

@@ -396,3 +396,30 @@ fn the_fingertips_stand_on_the_tray_floor() {
     });
     assert_eq!(f, Vector3::zeros());
 }
+
+#[test]
+fn fingers_rising_from_beside_an_object_do_not_land_on_its_top() {
+    // Jaws just opened around the block, the fingers overlapping its footprint below its top
+    // (as after a release whose object landed turned): rising out, they never stand on the top.
+    let mut c = cell(Placing::AllAtOnce);
+    let across = std::f64::consts::FRAC_PI_2;
+    c.gripper.opening_m = 0.012;
+    let force_at = |c: &mut Cell, z: f64, v_up: f64| {
+        let pose = tool(0.01, 0.0, z, across);
+        c.t_base_tool = pose;
+        c.update_on_top();
+        let mut f = Vector3::zeros();
+        c.wrenches(&pose, &Vector3::new(0.0, 0.0, v_up), &mut |w| {
+            f += w.force_n
+        });
+        f.z
+    };
+    let mut peak: f64 = 0.0;
+    for k in 0..=30 {
+        peak = peak.max(force_at(&mut c, 0.004 + 0.001 * k as f64, 0.1));
+    }
+    assert!(peak < 1e-9, "a rising finger met the top with {peak} N");
+    // Coming down onto the top from above is a top contact.
+    assert_eq!(force_at(&mut c, 0.03, -0.1), 0.0);
+    assert!(force_at(&mut c, 0.019, 0.0) > 1.0);
+}
