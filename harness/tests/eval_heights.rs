@@ -18,6 +18,7 @@ fn median_height_error(scenario: &str, trials: u32) -> (f64, Vec<f64>) {
     let args = EvalArgs {
         config: repo().join("config/tidyarm.toml"),
         scenarios: vec![repo().join(format!("scenarios/thesis/{scenario}.toml"))],
+        generated: None,
         trials,
         method: Method::Improved,
         judge_trials: Some(20),

@@ -25,8 +25,12 @@ pub struct EvalArgs {
     #[arg(long, default_value = "config/tidyarm.toml")]
     pub config: PathBuf,
     /// Scenario files or folders of them (`*.toml`, sorted).
-    #[arg(long, num_args = 1.., required = true)]
+    #[arg(long, num_args = 1.., required_unless_present = "generated")]
     pub scenarios: Vec<PathBuf>,
+    /// Generated scenes `SEED:COUNT` (`robot-sim gen-scenarios --seed SEED --count COUNT`'s
+    /// scenes, generated in memory, after any `--scenarios`).
+    #[arg(long, value_parser = robot_sim::scene::generate::parse_spec)]
+    pub generated: Option<(u64, u32)>,
     /// Trials (new random poses) per object.
     #[arg(long, default_value_t = 5)]
     pub trials: u32,
@@ -157,6 +161,24 @@ pub struct Report {
     pub objects: Vec<ObjectSummary>,
     pub summary: Summary,
     pub trials: Vec<TrialRecord>,
+}
+
+/// Where a scenario comes from.
+enum Source {
+    File(PathBuf),
+    /// Scene i of generator seed S, generated in memory.
+    Generated(u64, u32),
+}
+
+impl Source {
+    /// The file, or the name the generated scene's file would have (`generated/S/scene-0000.toml`).
+    fn path(&self) -> PathBuf {
+        match self {
+            Source::File(f) => f.clone(),
+            Source::Generated(seed, i) => PathBuf::from(format!("generated/{seed}"))
+                .join(robot_sim::scene::generate::file_name(*i)),
+        }
+    }
 }
 
 fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
@@ -296,7 +318,13 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
     let cam2 = planner_camera(&cfg, &q, baseline)?;
     let setup = render::RenderSetup::from_config(&cfg);
     let view = render::view_region(&setup, &cam_true);
-    let files = scenario_files(&a.scenarios)?;
+    let mut files: Vec<Source> = scenario_files(&a.scenarios)?
+        .into_iter()
+        .map(Source::File)
+        .collect();
+    if let Some((seed, count)) = a.generated {
+        files.extend((0..count).map(|i| Source::Generated(seed, i)));
+    }
     let frames_dir = a.out.join("frames");
     let overlays_dir = a.out.join("overlays");
     if !a.no_images {
@@ -318,8 +346,18 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
     let mut skipped = Vec::new();
     let mut used = Vec::new();
     let n_files = files.len();
-    for (fi, file) in files.iter().enumerate() {
-        let base = match render::load_scene(&cfg, file) {
+    for (fi, source) in files.iter().enumerate() {
+        let file = source.path();
+        let file = &file;
+        let loaded = match source {
+            Source::File(f) => render::load_scene(&cfg, f),
+            Source::Generated(seed, i) => render::load_scene_text(
+                &cfg,
+                &robot_sim::scene::generate::scene_text(*seed, *i),
+                file,
+            ),
+        };
+        let base = match loaded {
             Ok(s) => s,
             Err(e) if e.is_dataset_missing() => {
                 tracing::warn!("eval-grasp: skipped {}: {e}", file.display());

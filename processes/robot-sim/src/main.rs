@@ -27,6 +27,8 @@ enum Command {
     Judge(robot_sim::judge::cli::JudgeArgs),
     /// The best feasible grasp of a scenario object (grasp-judge.md §5.1 step 8; JSON).
     Oracle(robot_sim::judge::cli::OracleArgs),
+    /// Write procedurally generated scenes (scene-0000.toml …; scene i depends only on seed, i).
+    GenScenarios(robot_sim::scene::generate::GenArgs),
 }
 
 fn main() -> ExitCode {
@@ -48,5 +50,6 @@ fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::RenderBench(a) => robot_sim::render::cli::run_bench(a),
         Command::Judge(a) => robot_sim::judge::cli::run_judge(a),
         Command::Oracle(a) => robot_sim::judge::cli::run_oracle(a),
+        Command::GenScenarios(a) => robot_sim::scene::generate::run_cli(&a),
     }
 }

@@ -669,13 +669,20 @@ impl Frame<'_> {
         let dist = dist2.sqrt();
         let l = [lv[0] / dist, lv[1] / dist, lv[2] / dist];
         let mut n = hit.n;
-        if hit.surface == Surface::Top
-            && obj.is_some_and(|i| scene.objects[i].top_profile == TopProfile::Cylinder)
-        {
+        let profile = obj.map(|i| scene.objects[i].top_profile);
+        if hit.surface == Surface::Top && profile.is_some_and(|p| p != TopProfile::Flat) {
             let i = hit.object;
-            let hw = self.half_extent[i][1].max(1e-6);
-            let sy = (hit.q[1] / hw).clamp(-0.97, 0.97);
-            let nl = nalgebra::Vector3::new(0.0, sy, (1.0 - sy * sy).sqrt());
+            let he = self.half_extent[i];
+            let sy = (hit.q[1] / he[1].max(1e-6)).clamp(-0.97, 0.97);
+            let nl = if profile == Some(TopProfile::Dome) {
+                // a cap over the bounding box: the normal of an ellipsoid with the box's axes
+                let sx = (hit.q[0] / he[0].max(1e-6)).clamp(-0.97, 0.97);
+                let r2 = sx * sx + sy * sy;
+                let k = if r2 > 0.94 { (0.94 / r2).sqrt() } else { 1.0 };
+                nalgebra::Vector3::new(k * sx, k * sy, (1.0 - (k * k * r2)).sqrt())
+            } else {
+                nalgebra::Vector3::new(0.0, sy, (1.0 - sy * sy).sqrt())
+            };
             let nt = self.tracer.prisms[i].pose.rotation * nl;
             n = [nt.x, nt.y, nt.z];
         }
@@ -896,12 +903,24 @@ pub fn view_region(
 /// the start configuration, the default table albedo is `[cell.table] albedo`, and the dataset
 /// root is `TIDYARM_DATASETS`, else `[paths] datasets`, else `../shared/datasets`.
 pub fn load_scene(cfg: &rt_config::Config, path: &Path) -> Result<Scene, crate::scene::SceneError> {
+    Scene::load(path, &load_options(cfg))
+}
+
+/// [`load_scene`] from the scenario's text (`path` names it in errors).
+pub fn load_scene_text(
+    cfg: &rt_config::Config,
+    text: &str,
+    path: &Path,
+) -> Result<Scene, crate::scene::SceneError> {
+    Scene::from_toml_str(text, path, &load_options(cfg))
+}
+
+fn load_options(cfg: &rt_config::Config) -> crate::scene::LoadOptions {
     let setup = RenderSetup::from_config(cfg);
     let cam = camera_pose_from_joints(cfg, &cfg.cell.start_q_rad);
-    let opts = crate::scene::LoadOptions {
+    crate::scene::LoadOptions {
         datasets_root: cfg.paths.datasets.as_ref().map(|_| cfg.datasets_root()),
         default_table_albedo: cfg.cell.table.albedo,
         view: Some(view_region(&setup, &cam)),
-    };
-    Scene::load(path, &opts)
+    }
 }

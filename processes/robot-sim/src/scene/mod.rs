@@ -17,6 +17,7 @@
 //! # Ok::<(), robot_sim::scene::SceneError>(())
 //! ```
 
+pub mod generate;
 pub mod geom;
 pub mod placement;
 pub mod schema;
@@ -50,6 +51,20 @@ pub enum TopProfile {
     Flat,
     /// A cylinder lying along object x: the normal bends across object y.
     Cylinder,
+    /// A cap over the bounding box: the normal bends across both axes.
+    Dome,
+}
+
+/// How a random pose is drawn for an object (`placement` in the scenario).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Placement {
+    /// Fully in view, at least `min_gap_m` from the others.
+    #[default]
+    Free,
+    /// Against an object placed before it (a gap below 1 mm), in view, apart from the rest.
+    Touching,
+    /// Across the image border: its centroid in view, part of it outside.
+    Border,
 }
 
 /// Point light (optionally a disc of `radius_m` for soft shadows), table frame.
@@ -216,6 +231,9 @@ pub struct Object {
     pub pose3: Option<Isometry3<f64>>,
     /// Whether the scenario gave the pose (false = drawn at random).
     pub pose_given: bool,
+    /// How a random pose is drawn; `None` = the scenario did not say (the original drawing,
+    /// which fails when no free pose exists, instead of falling back).
+    pub placement: Option<Placement>,
     pub note: Option<String>,
 }
 
@@ -733,7 +751,28 @@ fn build_object(
             if a < 0.0 {
                 ring.reverse();
             }
-            (ShapeSpec::Polygon { points_m: pts }, ring, vec![])
+            let mut holes = Vec::new();
+            for (k, h) in sh.holes_m.iter().flatten().enumerate() {
+                let key_h = format!("shape.holes_m[{k}]");
+                let inside = h.len() >= 3
+                    && h.iter().all(|v| v.iter().all(|c| c.is_finite()))
+                    && geom::ring_is_simple(h)
+                    && h.iter().all(|&p| geom::point_in_ring(p, &ring))
+                    && geom::signed_area(h).abs() >= 1e-9;
+                if !inside {
+                    return Err(invalid(
+                        &key_h,
+                        format!("{} points", h.len()),
+                        "a simple ring of at least 3 points inside the outline",
+                    ));
+                }
+                let mut hr = h.clone();
+                if geom::signed_area(&hr) > 0.0 {
+                    hr.reverse();
+                }
+                holes.push(hr);
+            }
+            (ShapeSpec::Polygon { points_m: pts }, ring, holes)
         }
         "silhouette" => {
             let png = sh.png.clone().ok_or_else(|| need("png"))?;
@@ -828,11 +867,25 @@ fn build_object(
     let top_profile = match o.top_profile.as_deref().unwrap_or("flat") {
         "flat" => TopProfile::Flat,
         "cylinder" => TopProfile::Cylinder,
+        "dome" => TopProfile::Dome,
         other => {
             return Err(invalid(
                 "top_profile",
                 format!("{other:?}"),
-                "flat | cylinder",
+                "flat | cylinder | dome",
+            ));
+        }
+    };
+    let placement = match o.placement.as_deref() {
+        None => None,
+        Some("free") => Some(Placement::Free),
+        Some("touching") => Some(Placement::Touching),
+        Some("border") => Some(Placement::Border),
+        Some(other) => {
+            return Err(invalid(
+                "placement",
+                format!("{other:?}"),
+                "free | touching | border",
             ));
         }
     };
@@ -876,6 +929,7 @@ fn build_object(
         pose,
         pose3: None,
         pose_given,
+        placement,
         note: o.note.clone(),
     })
 }

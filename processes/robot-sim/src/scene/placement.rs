@@ -4,7 +4,7 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::{Pose2, Scene, ViewRegion, geom};
+use super::{Placement, Pose2, Scene, ViewRegion, geom};
 
 const TRIES: usize = 5000;
 
@@ -29,12 +29,17 @@ pub fn place_random(scene: &mut Scene, view: Option<&ViewRegion>) -> Result<(), 
         let obj = &scene.objects[idx];
         let h = obj.height_m;
         let c = obj.centroid_obj();
-        let mut ok_pose = None;
-        for _ in 0..TRIES {
-            let yaw = rng.random_range(0.0..std::f64::consts::TAU);
-            let x = rng.random_range(bounds[0]..bounds[2]);
-            let y = rng.random_range(bounds[1]..bounds[3]);
-            // put the centroid (not the frame origin) at the drawn point
+        let inside = |p: [f64; 2], z: f64| match view {
+            Some(v) => (v.contains)([p[0], p[1], z]),
+            None => {
+                p[0] >= bounds[0] && p[0] <= bounds[2] && p[1] >= bounds[1] && p[1] <= bounds[3]
+            }
+        };
+        let ring_at = |pose: &Pose2| -> Vec<[f64; 2]> {
+            obj.outer_obj_m.iter().map(|&p| pose.apply(p)).collect()
+        };
+        // put the centroid (not the frame origin) at the point
+        let pose_at = |x: f64, y: f64, yaw: f64| {
             let mut pose = Pose2 {
                 x_m: x,
                 y_m: y,
@@ -43,27 +48,127 @@ pub fn place_random(scene: &mut Scene, view: Option<&ViewRegion>) -> Result<(), 
             let oc = pose.apply(c);
             pose.x_m += x - oc[0];
             pose.y_m += y - oc[1];
-            let ring: Vec<[f64; 2]> = obj.outer_obj_m.iter().map(|&p| pose.apply(p)).collect();
-            let inside = |p: [f64; 2], z: f64| match view {
-                Some(v) => (v.contains)([p[0], p[1], z]),
-                None => {
-                    p[0] >= bounds[0] && p[0] <= bounds[2] && p[1] >= bounds[1] && p[1] <= bounds[3]
+            pose
+        };
+        let ok_pose = match obj.placement {
+            None => {
+                let mut found = None;
+                for _ in 0..TRIES {
+                    let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+                    let x = rng.random_range(bounds[0]..bounds[2]);
+                    let y = rng.random_range(bounds[1]..bounds[3]);
+                    let pose = pose_at(x, y, yaw);
+                    let ring = ring_at(&pose);
+                    let in_view = if allow_border {
+                        inside([x, y], 0.0)
+                    } else {
+                        ring.iter().all(|&p| inside(p, 0.0) && inside(p, h))
+                    };
+                    if !in_view {
+                        continue;
+                    }
+                    if placed.iter().any(|q| geom::ring_distance(&ring, q) < gap) {
+                        continue;
+                    }
+                    found = Some((pose, ring));
+                    break;
                 }
-            };
-            let in_view = if allow_border {
-                inside([x, y], 0.0)
-            } else {
-                ring.iter().all(|&p| inside(p, 0.0) && inside(p, h))
-            };
-            if !in_view {
-                continue;
+                found
             }
-            if placed.iter().any(|q| geom::ring_distance(&ring, q) < gap) {
-                continue;
+            Some(kind) => {
+                let apart = |ring: &[[f64; 2]], g: f64| {
+                    placed.iter().all(|q| geom::ring_distance(ring, q) >= g)
+                };
+                let fully_in =
+                    |ring: &[[f64; 2]]| ring.iter().all(|&p| inside(p, 0.0) && inside(p, h));
+                let mut found = None;
+                if kind == Placement::Touching && !placed.is_empty() {
+                    let r_self = ring_radius(&obj.outer_obj_m, c);
+                    for _ in 0..TOUCH_TRIES {
+                        let j = rng.random_range(0..placed.len());
+                        let other = &placed[j];
+                        let oc = geom::ring_centroid(other);
+                        let r_other = other
+                            .iter()
+                            .map(|p| (p[0] - oc[0]).hypot(p[1] - oc[1]))
+                            .fold(0.0, f64::max);
+                        let dir = rng.random_range(0.0..std::f64::consts::TAU);
+                        let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+                        let (dx, dy) = (dir.cos(), dir.sin());
+                        let at = |d: f64| {
+                            let pose = pose_at(oc[0] + d * dx, oc[1] + d * dy, yaw);
+                            let ring = ring_at(&pose);
+                            (pose, ring)
+                        };
+                        // bisect the distance between the centroids down to a gap below 1 mm
+                        let (mut lo, mut hi) = (0.0, r_self + r_other + 0.002);
+                        if geom::ring_distance(&at(hi).1, other) <= 0.0 {
+                            continue;
+                        }
+                        for _ in 0..40 {
+                            let mid = 0.5 * (lo + hi);
+                            if geom::ring_distance(&at(mid).1, other) > 0.0 {
+                                hi = mid;
+                            } else {
+                                lo = mid;
+                            }
+                            if hi - lo < 1e-5 {
+                                break;
+                            }
+                        }
+                        let (pose, ring) = at(hi);
+                        let gap_j = geom::ring_distance(&ring, other);
+                        if !(0.0..0.001).contains(&gap_j) || gap_j <= 0.0 || !fully_in(&ring) {
+                            continue;
+                        }
+                        let clear = placed
+                            .iter()
+                            .enumerate()
+                            .all(|(k, q)| k == j || geom::ring_distance(&ring, q) > 0.0);
+                        if clear {
+                            found = Some((pose, ring));
+                            break;
+                        }
+                    }
+                }
+                if found.is_none() && kind == Placement::Border {
+                    for _ in 0..TRIES {
+                        let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+                        let x = rng.random_range(bounds[0]..bounds[2]);
+                        let y = rng.random_range(bounds[1]..bounds[3]);
+                        let pose = pose_at(x, y, yaw);
+                        let ring = ring_at(&pose);
+                        if inside([x, y], h) && !fully_in(&ring) && apart(&ring, gap) {
+                            found = Some((pose, ring));
+                            break;
+                        }
+                    }
+                }
+                // a free pose, else (crowded) any pose whose centroid is in view
+                for relaxed in [false, true] {
+                    if found.is_some() {
+                        break;
+                    }
+                    for _ in 0..TRIES {
+                        let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+                        let x = rng.random_range(bounds[0]..bounds[2]);
+                        let y = rng.random_range(bounds[1]..bounds[3]);
+                        let pose = pose_at(x, y, yaw);
+                        let ring = ring_at(&pose);
+                        let ok = if relaxed {
+                            inside([x, y], h) && apart(&ring, 0.001)
+                        } else {
+                            fully_in(&ring) && apart(&ring, gap)
+                        };
+                        if ok {
+                            found = Some((pose, ring));
+                            break;
+                        }
+                    }
+                }
+                found
             }
-            ok_pose = Some((pose, ring));
-            break;
-        }
+        };
         let Some((pose, ring)) = ok_pose else {
             return Err(format!(
                 "object[{idx}] ({}) found no free pose in view after {TRIES} tries (table bounds {:?} m, min_gap_m {gap}); use fewer or smaller objects, allow_border = true, or explicit poses",
@@ -74,6 +179,16 @@ pub fn place_random(scene: &mut Scene, view: Option<&ViewRegion>) -> Result<(), 
         placed.push(ring);
     }
     Ok(())
+}
+
+/// Tries to put a `touching` object against one placed before it.
+const TOUCH_TRIES: usize = 200;
+
+/// Largest distance of a ring's vertices from `c`.
+fn ring_radius(ring: &[[f64; 2]], c: [f64; 2]) -> f64 {
+    ring.iter()
+        .map(|p| (p[0] - c[0]).hypot(p[1] - c[1]))
+        .fold(0.0, f64::max)
 }
 
 #[cfg(test)]
@@ -112,6 +227,45 @@ mod tests {
             }
             for q in &a.objects[i + 1..] {
                 assert!(super::geom::ring_distance(&r, &q.polygon_table()) >= a.min_gap_m);
+            }
+        }
+    }
+
+    #[test]
+    fn touching_objects_touch_and_border_objects_cross_the_view() {
+        let mut t = "[scene]\nseed = 5\nrandom_poses = true\nmin_gap_m = 0.01\n".to_string();
+        for (i, p) in ["free", "touching", "border", "touching"]
+            .iter()
+            .enumerate()
+        {
+            t += &format!(
+                "[[object]]\nname = \"b{i}\"\nshape = {{ kind = \"box\", size_m = [0.06, 0.03] }}\nheight_m = 0.02\nmass_kg = 0.05\nplacement = \"{p}\"\n"
+            );
+        }
+        for seed in 0..20u64 {
+            let text = t.replace("seed = 5", &format!("seed = {seed}"));
+            let s =
+                Scene::from_toml_str(&text, Path::new("t.toml"), &LoadOptions::default()).unwrap();
+            let rings: Vec<_> = s.objects.iter().map(|o| o.polygon_table()).collect();
+            for k in [1, 3] {
+                let nearest = (0..k)
+                    .map(|j| super::geom::ring_distance(&rings[k], &rings[j]))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    nearest > 0.0 && nearest < 0.001,
+                    "seed {seed} object {k}: {nearest}"
+                );
+            }
+            let inside = |p: &[f64; 2]| p[0].abs() <= 0.15 && p[1].abs() <= 0.11;
+            let c = super::geom::ring_centroid(&rings[2]);
+            assert!(inside(&c) && !rings[2].iter().all(inside), "seed {seed}");
+            for (a, ra) in rings.iter().enumerate() {
+                for rb in &rings[a + 1..] {
+                    assert!(
+                        super::geom::ring_distance(ra, rb) > 0.0,
+                        "seed {seed}: overlap"
+                    );
+                }
             }
         }
     }

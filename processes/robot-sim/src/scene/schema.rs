@@ -84,10 +84,16 @@ pub struct ObjectSection {
     pub shininess: Option<f64>,
     #[serde(default)]
     pub texture: Option<String>,
-    /// `flat` (default) or `cylinder`: the top is shaded as a cylinder lying along object x
-    /// (flashlight, pen), giving specular stripes along the axis.
+    /// `flat` (default), `cylinder` (the top is shaded as a cylinder lying along object x:
+    /// flashlight, pen, giving specular stripes along the axis) or `dome` (shaded as a cap over
+    /// the bounding box: a highlight spot).
     #[serde(default)]
     pub top_profile: Option<String>,
+    /// How a random pose is drawn: `free` (default: fully in view, apart from the others),
+    /// `touching` (against an object placed before it) or `border` (across the image border,
+    /// its centroid in view).
+    #[serde(default)]
+    pub placement: Option<String>,
     #[serde(default)]
     pub pose: Option<PoseSection>,
     /// Free text (where the dimensions come from).
@@ -103,6 +109,9 @@ pub struct ShapeSection {
     pub size_m: Option<[f64; 2]>,
     #[serde(default)]
     pub points_m: Option<Vec<[f64; 2]>>,
+    /// Holes of a `polygon` (each a simple ring inside the outline).
+    #[serde(default)]
+    pub holes_m: Option<Vec<Vec<[f64; 2]>>>,
     #[serde(default)]
     pub radius_m: Option<f64>,
     #[serde(default)]
