@@ -32,6 +32,9 @@ pub struct JudgeConfig {
     pub friction_min: f64,
     /// Upper end of the friction range.
     pub friction_max: f64,
+    /// Robust judge, for an object whose scenario gives its friction μ_obj: μ ~ μ_obj × U(1 − r,
+    /// 1 + r) per trial instead (grasp-judge.md §5.2).
+    pub friction_jitter_rel: f64,
     /// Robust judge: mass × U(1 − r, 1 + r).
     pub mass_jitter_rel: f64,
     /// Robust judge: centre of mass + U(−j, j) per axis.
@@ -61,6 +64,7 @@ impl Default for JudgeConfig {
             sigma_yaw_rad: 0.0349,
             friction_min: 0.25,
             friction_max: 0.5,
+            friction_jitter_rel: 0.2,
             mass_jitter_rel: 0.2,
             com_jitter_m: 0.005,
             seed: 1,
@@ -95,6 +99,7 @@ impl JudgeConfig {
         c.range("sigma_yaw_rad", self.sigma_yaw_rad, 0.0, 0.5);
         c.range_open_low("friction_min", self.friction_min, 0.0, 2.0);
         c.range("friction_max", self.friction_max, self.friction_min, 2.0);
+        c.range("friction_jitter_rel", self.friction_jitter_rel, 0.0, 0.9);
         c.range("mass_jitter_rel", self.mass_jitter_rel, 0.0, 0.9);
         c.range("com_jitter_m", self.com_jitter_m, 0.0, 0.05);
         c.range_open_low("oracle_yaw_step_rad", self.oracle_yaw_step_rad, 0.0, 0.2);

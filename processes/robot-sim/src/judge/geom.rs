@@ -66,6 +66,11 @@ pub struct Contact {
     pub point: P2,
     /// Length of the overlap between the jaw face and the touched edge (0 for a vertex).
     pub length_m: f64,
+    /// For a jaw-face end on an edge of the object that is not parallel to the face (the strip
+    /// boundary cuts the edge: the finger's corner touches the object's side), the angle between
+    /// that edge and the jaw face; the contact normal is the edge's (grasp-judge.md §5.1 step 4).
+    /// `None` for a vertex or an edge contact.
+    pub jaw_end_incline_rad: Option<f64>,
 }
 
 /// The contact of the jaw that closes towards +s (`from_min = true`, it touches the points of
@@ -103,10 +108,39 @@ pub fn contact(clipped: &[P2], from_min: bool, tol_angle: f64, tol_s: f64) -> Op
         t_lo = t_lo.min(p[1]).min(q[1]);
         t_hi = t_hi.max(p[1]).max(q[1]);
     }
+    let length_m = t_hi - t_lo;
     Some(Contact {
         point: [sgn * s_ext, 0.5 * (t_lo + t_hi)],
-        length_m: t_hi - t_lo,
+        length_m,
+        jaw_end_incline_rad: if length_m > 0.0 {
+            None
+        } else {
+            jaw_end_incline(clipped, i_ext)
+        },
     })
+}
+
+/// When vertex `i` of the clipped polygon is where the strip boundary cuts an edge of the
+/// object (one neighbouring edge runs along the boundary `t = ±half width`, the other is the
+/// object's), the angle between the object's edge and the jaw face (the t axis).
+fn jaw_end_incline(clipped: &[P2], i: usize) -> Option<f64> {
+    let n = clipped.len();
+    let p = clipped[i];
+    let prev = clipped[(i + n - 1) % n];
+    let next = clipped[(i + 1) % n];
+    let along_boundary = |q: P2| (q[1] - p[1]).abs() <= 1e-12 && (q[0] - p[0]).abs() > 1e-12;
+    let other = if along_boundary(prev) {
+        next
+    } else if along_boundary(next) {
+        prev
+    } else {
+        return None;
+    };
+    let (ds, dt) = ((other[0] - p[0]).abs(), (other[1] - p[1]).abs());
+    if ds <= 1e-15 && dt <= 1e-15 {
+        return None;
+    }
+    Some(ds.atan2(dt))
 }
 
 /// Mean distance from the centre of a uniform `a × b` rectangle to its points (the effective

@@ -108,6 +108,10 @@ pub struct JudgeObject {
     pub com_m: [f64; 2],
     /// Pad-on-object Coulomb coefficient.
     pub friction: f64,
+    /// Whether the scenario gave `friction` (the robust judge then draws μ around it,
+    /// grasp-judge.md §5.2; else from `[judge] friction_min ..= friction_max`).
+    #[serde(default)]
+    pub friction_given: bool,
 }
 
 impl JudgeObject {
@@ -121,6 +125,7 @@ impl JudgeObject {
             mass_kg: o.mass_kg,
             com_m: [com[0], com[1]],
             friction: o.friction,
+            friction_given: o.friction_given,
         }
     }
 
@@ -177,6 +182,8 @@ pub struct RobustParams {
     pub sigma_yaw_rad: f64,
     pub friction_min: f64,
     pub friction_max: f64,
+    /// μ_obj × U(1 − r, 1 + r) for an object whose friction the scenario gives.
+    pub friction_jitter_rel: f64,
     pub mass_jitter_rel: f64,
     pub com_jitter_m: f64,
     pub seed: u64,
@@ -228,6 +235,7 @@ impl JudgeParams {
                 sigma_yaw_rad: j.sigma_yaw_rad,
                 friction_min: j.friction_min,
                 friction_max: j.friction_max,
+                friction_jitter_rel: j.friction_jitter_rel,
                 mass_jitter_rel: j.mass_jitter_rel,
                 com_jitter_m: j.com_jitter_m,
                 seed: j.seed,
@@ -279,6 +287,10 @@ pub struct Margins {
     pub nearest_object: Option<String>,
     /// z_g: how far the fingers reach below the object's top.
     pub grasp_height_m: Option<f64>,
+    /// Largest angle between the jaw face and an object edge a jaw-face end touches (step 4; the
+    /// contact normal is the edge's); absent when both contacts are vertices or edges.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jaw_end_incline_rad: Option<f64>,
     /// Angle between the contact line and the closing direction (step 5).
     pub antipodal_angle_rad: Option<f64>,
     /// atan μ.
@@ -450,6 +462,28 @@ pub fn check(
     let p2w = geom::to_world(c2.point, g, yaw);
     let contacts = Some([p1w, p2w]);
     let closed = Some(c2.point[0] - c1.point[0]);
+    let cone = phys.friction.max(0.0).atan();
+    // A jaw-face end on an inclined edge pushes along that edge's normal: beyond the friction
+    // angle the finger's corner slides along the side and the object is squeezed out or turned.
+    let incline = [c1.jaw_end_incline_rad, c2.jaw_end_incline_rad]
+        .into_iter()
+        .flatten()
+        .fold(None, |m: Option<f64>, a| Some(m.map_or(a, |m| m.max(a))));
+    m.jaw_end_incline_rad = incline;
+    if let Some(inc) = incline {
+        let n_end = if cone > 0.0 { 1.0 - inc / cone } else { -1.0 };
+        m.score = m.score.min(n_end);
+        if inc > cone {
+            m.friction_angle_rad = Some(cone);
+            return Verdict {
+                outcome: Outcome::SlipYaw,
+                margins: m,
+                contacts_m: contacts,
+                closed_opening_m: closed,
+                squeeze_rad: None,
+            };
+        }
+    }
 
     // Step 5: antipodality.
     let ds = c2.point[0] - c1.point[0];
@@ -463,7 +497,6 @@ pub fn check(
     } else {
         dt.abs().atan2(ds)
     };
-    let cone = phys.friction.max(0.0).atan();
     m.antipodal_angle_rad = Some(angle);
     m.friction_angle_rad = Some(cone);
     let n_anti = if cone > 0.0 { 1.0 - angle / cone } else { -1.0 };
@@ -641,6 +674,7 @@ mod tests {
             mass_kg: 0.05,
             com_m: [cx, cy],
             friction: 0.4,
+            friction_given: false,
         }
     }
 
@@ -681,6 +715,7 @@ mod tests {
             mass_kg: 0.150,
             com_m: [0.0, 0.0],
             friction: 0.4,
+            friction_given: false,
         };
         let g = across(0.0, 0.0);
         for (d, n_req) in [(0.0, 1.8), (0.01, 6.4), (0.05, 30.7)] {
@@ -783,6 +818,7 @@ mod tests {
             mass_kg: 0.05,
             com_m: [0.0067, -0.0083],
             friction: 0.25,
+            friction_given: false,
         };
         let g = Grasp {
             x_m: 0.0,
@@ -792,9 +828,9 @@ mod tests {
         };
         let v = check_nominal(&p, std::slice::from_ref(&tri), 0, &g);
         // Clipped strip |y + 0.005| ≤ 0.01: the left contact is a jaw-face end on the slanted
-        // edge, the right one the vertical edge: the contact line tilts.
-        let a = v.margins.antipodal_angle_rad.unwrap();
-        assert!(a > 0.25f64.atan(), "{v:?}");
+        // edge (38.7° to the jaw face, beyond atan 0.25 = 14°), the right one the vertical edge.
+        let a = v.margins.jaw_end_incline_rad.unwrap();
+        assert!((a - 0.8f64.atan()).abs() < 1e-6, "{v:?}");
         assert_eq!(v.outcome, Outcome::SlipYaw);
         let mut grippy = tri;
         grippy.friction = 1.5;
@@ -843,6 +879,7 @@ mod tests {
             mass_kg: 0.06,
             com_m: [0.04, 0.0],
             friction: 0.4,
+            friction_given: false,
         };
         let mut spoon = spoon;
         spoon.mass_kg = 0.08;
@@ -854,5 +891,103 @@ mod tests {
             check_nominal(&p, &[spoon], 0, &across(0.06, 0.0)).outcome,
             Outcome::Success
         );
+    }
+
+    fn square(side: f64, yaw: f64, friction: f64) -> JudgeObject {
+        let (sn, cs) = yaw.sin_cos();
+        let h = side / 2.0;
+        JudgeObject {
+            name: "pad".into(),
+            polygon_m: [[-h, -h], [h, -h], [h, h], [-h, h]]
+                .iter()
+                .map(|p| [cs * p[0] - sn * p[1], sn * p[0] + cs * p[1]])
+                .collect(),
+            height_m: 0.015,
+            mass_kg: 0.05,
+            com_m: [0.0, 0.0],
+            friction,
+            friction_given: true,
+        }
+    }
+
+    /// grasp-judge.md §5.1 step 4: the corner of a 76 × 76 mm pad gripped across its diagonal
+    /// (the jaws close perpendicular to it): both contacts are jaw-face ends on sides at 45°.
+    #[test]
+    fn a_jaw_end_on_a_side_at_45_degrees_slips_below_mu_1() {
+        let p = JudgeParams::default();
+        let pad = square(0.076, std::f64::consts::FRAC_PI_4, 0.6);
+        // the corner at +y (0, 53.7 mm); the strip 25 mm below it: extent 2·(25 + 10) = 70 mm
+        // is too wide, 12 mm below it 44 mm fits the stroke
+        let corner = 0.038 * std::f64::consts::SQRT_2;
+        let g = Grasp {
+            x_m: 0.0,
+            y_m: corner - 0.012,
+            yaw_rad: 0.0,
+            opening_m: 0.0,
+        };
+        let v = check_nominal(&p, std::slice::from_ref(&pad), 0, &g);
+        assert_eq!(v.outcome, Outcome::SlipYaw, "{v:?}");
+        let inc = v.margins.jaw_end_incline_rad.expect("jaw-end contacts");
+        assert!((inc - std::f64::consts::FRAC_PI_4).abs() < 1e-6, "{inc}");
+        // the contact line itself is along the closing direction: step 5 alone would pass it
+        assert!(v.margins.antipodal_angle_rad.is_none());
+        for mu in [0.25, 0.5, 0.8, 0.99] {
+            let o = square(0.076, std::f64::consts::FRAC_PI_4, mu);
+            assert_eq!(
+                check_nominal(&p, &[o], 0, &g).outcome,
+                Outcome::SlipYaw,
+                "μ {mu}"
+            );
+        }
+        // beyond μ = 1 the corner holds the side
+        let o = square(0.076, std::f64::consts::FRAC_PI_4, 1.2);
+        let v = check_nominal(&p, &[o], 0, &g);
+        assert_ne!(v.outcome, Outcome::SlipYaw, "{v:?}");
+    }
+
+    #[test]
+    fn a_square_wider_than_the_stroke_has_no_feasible_grasp() {
+        let p = JudgeParams::default();
+        for (yaw, mu) in [(0.0, 0.8), (0.3, 0.5), (std::f64::consts::FRAC_PI_4, 0.95)] {
+            let pad = square(0.076, yaw, mu);
+            let r = oracle::oracle(&p, std::slice::from_ref(&pad), 0, 50, 3);
+            assert!(r.grasp.is_none(), "yaw {yaw} μ {mu}: {r:?}");
+            assert_eq!(r.feasible_grasps, 0);
+            assert!(r.sweep_outcomes.get("SLIP_YAW").copied().unwrap_or(0) > 0);
+        }
+    }
+
+    #[test]
+    fn a_60_mm_square_gripped_across_its_faces_succeeds() {
+        let p = JudgeParams::default();
+        let pad = square(0.060, 0.2, 0.4);
+        let g = Grasp {
+            x_m: 0.0,
+            y_m: 0.0,
+            yaw_rad: 0.2,
+            opening_m: 0.0,
+        };
+        let v = check_nominal(&p, std::slice::from_ref(&pad), 0, &g);
+        assert_eq!(v.outcome, Outcome::Success, "{v:?}");
+        assert!(v.margins.jaw_end_incline_rad.is_none());
+        assert!((v.margins.contact_length_m.unwrap() - p.pad_width_m).abs() < 1e-9);
+        let r = oracle::oracle(&p, &[pad], 0, 100, 3);
+        assert!(r.p_success > 0.9, "{r:?}");
+    }
+
+    #[test]
+    fn a_jaw_end_on_a_gently_inclined_edge_holds() {
+        // 3° off the faces: jaw-face ends on the long edges, far inside the friction cone
+        let p = JudgeParams::default();
+        let objs = vec![boxed("block", 0.0, 0.0, 0.10, 0.02, 0.02)];
+        let g = Grasp {
+            yaw_rad: std::f64::consts::FRAC_PI_2 + 3f64.to_radians(),
+            ..across(0.0, 0.0)
+        };
+        let v = check_nominal(&p, &objs, 0, &g);
+        let inc = v.margins.jaw_end_incline_rad.expect("jaw ends");
+        assert!((inc - 3f64.to_radians()).abs() < 1e-6, "{inc}");
+        // it fails on the contact line (step 5), which the squeeze then straightens
+        assert!(v.margins.antipodal_angle_rad.is_some());
     }
 }

@@ -300,6 +300,7 @@ mod tests {
             mass_kg: m,
             com_m: com,
             friction: 0.4,
+            friction_given: false,
         }
     }
 

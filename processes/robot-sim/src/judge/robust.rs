@@ -1,6 +1,7 @@
 //! The robust judge (grasp-judge.md §5.2): the deterministic check repeated under seeded
 //! Monte-Carlo noise — planner-side noise on the grasp centre (σ per axis) and yaw (σ), physics
-//! noise μ ~ U(friction_min, friction_max), mass × U(1 − r, 1 + r), centre of mass + U(−j, j)
+//! noise μ ~ μ_obj × U(1 − f, 1 + f) around the object's own friction when the scenario gives one,
+//! else μ ~ U(friction_min, friction_max), mass × U(1 − r, 1 + r), centre of mass + U(−j, j)
 //! per axis. `p_success` is the share of `SUCCESS`. Each trial uses [`super::check_squeezed`]:
 //! an object that yaws in the jaws is first turned into its squeeze-stable orientation and
 //! checked again (grasp-judge.md §5.1 step 5, "many real grasps succeed after rotating"); without
@@ -71,10 +72,17 @@ pub fn draw(
         yaw_rad: grasp.yaw_rad + r.sigma_yaw_rad * normal(rng),
         opening_m: grasp.opening_m,
     };
-    let friction = if r.friction_max > r.friction_min {
-        rng.random_range(r.friction_min..r.friction_max)
+    // around the object's own friction when the scenario gives one (grasp-judge.md §5.2)
+    let (lo, hi) = if obj.friction_given {
+        let j = r.friction_jitter_rel;
+        (obj.friction * (1.0 - j), obj.friction * (1.0 + j))
     } else {
-        r.friction_min
+        (r.friction_min, r.friction_max)
+    };
+    let friction = if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
     };
     let mass_scale = if r.mass_jitter_rel > 0.0 {
         rng.random_range(1.0 - r.mass_jitter_rel..1.0 + r.mass_jitter_rel)
@@ -160,6 +168,7 @@ mod tests {
             mass_kg: 0.05,
             com_m: [0.0, 0.0],
             friction: 0.4,
+            friction_given: false,
         }
     }
 
@@ -219,5 +228,42 @@ mod tests {
     fn derived_seeds_differ_by_object() {
         assert_ne!(derive_seed(1, 7, "pen"), derive_seed(1, 7, "black block"));
         assert_eq!(derive_seed(1, 7, "pen"), derive_seed(1, 7, "pen"));
+    }
+
+    #[test]
+    fn an_objects_own_friction_changes_its_robust_p_success() {
+        // a light bar held 25 mm off its centre of mass: the torsion holds with a grippy surface
+        let p = JudgeParams::default();
+        let bar = |mu: f64, given: bool| JudgeObject {
+            name: "bar".into(),
+            polygon_m: vec![[-0.06, -0.01], [0.06, -0.01], [0.06, 0.01], [-0.06, 0.01]],
+            height_m: 0.02,
+            mass_kg: 0.3,
+            com_m: [0.0, 0.0],
+            friction: mu,
+            friction_given: given,
+        };
+        let g = Grasp {
+            x_m: 0.025,
+            y_m: 0.0,
+            yaw_rad: std::f64::consts::FRAC_PI_2,
+            opening_m: 0.0,
+        };
+        let slippery = robust(&p, &[bar(0.22, true)], 0, &g, 300, 9);
+        let grippy = robust(&p, &[bar(0.75, true)], 0, &g, 300, 9);
+        assert!(
+            grippy.p_success > slippery.p_success + 0.5,
+            "{slippery:?} {grippy:?}"
+        );
+        // without its own friction μ is drawn from [judge] friction_min ..= friction_max
+        let a = robust(&p, &[bar(0.22, false)], 0, &g, 300, 9);
+        let b = robust(&p, &[bar(0.75, false)], 0, &g, 300, 9);
+        assert_eq!(a.p_success, b.p_success);
+        // the draws stay within μ_obj × (1 ± friction_jitter_rel)
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for _ in 0..200 {
+            let (_, ph) = draw(&p, &bar(0.5, true), &g, &mut rng);
+            assert!(ph.friction >= 0.4 - 1e-12 && ph.friction <= 0.6 + 1e-12);
+        }
     }
 }

@@ -214,8 +214,10 @@ pub struct Object {
     pub mass_kg: f64,
     /// Centre of mass relative to the shape's area centroid, object frame (m).
     pub com_offset_m: [f64; 2],
-    /// Pad-on-object Coulomb coefficient.
+    /// Pad-on-object Coulomb coefficient (0.4 when the scenario gives none).
     pub friction: f64,
+    /// Whether the scenario gave `friction`.
+    pub friction_given: bool,
     /// Grey of the top face and walls, 0..1.
     pub albedo: f64,
     /// Specular coefficient k_s, 0..1.
@@ -921,6 +923,7 @@ fn build_object(
         mass_kg: o.mass_kg,
         com_offset_m,
         friction,
+        friction_given: o.friction.is_some(),
         albedo,
         specular,
         shininess,
