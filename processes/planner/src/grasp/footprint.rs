@@ -8,6 +8,7 @@ use crate::vision::model::ObjectModel;
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
+use std::borrow::Borrow;
 
 /// The contour simplified to a polygon (pixels), every vertex within `eps_px` of the contour.
 pub fn simplified_contour(obj: &ObjectModel, eps_px: f64) -> opencv::Result<Vec<Point>> {
@@ -341,10 +342,10 @@ const PLATEAU_IOU_PRISM: f64 = 0.012;
 /// For every object of frame 1, the height from its match in frame 2 (nearest centroid on the
 /// table plane, within 3 cm); `prism[i]`: object i's silhouette holds its walls
 /// ([`stereo_height`]).
-pub fn stereo_heights(
-    objs1: &[ObjectModel],
+pub fn stereo_heights<K1: Borrow<ObjectModel>, K2: Borrow<ObjectModel>>(
+    objs1: &[K1],
     cam1: &Camera,
-    objs2: &[ObjectModel],
+    objs2: &[K2],
     cam2: &Camera,
     prism: &[bool],
 ) -> opencv::Result<Vec<Option<f64>>> {
@@ -352,11 +353,12 @@ pub fn stereo_heights(
         cam.pixel_to_table(o.centroid_px[0], o.centroid_px[1], 0.0)
             .map(|p| [p.x, p.y])
     };
-    let t2: Vec<Option<P2>> = objs2.iter().map(|o| on_table(o, cam2)).collect();
+    let t2: Vec<Option<P2>> = objs2.iter().map(|o| on_table(o.borrow(), cam2)).collect();
     objs1
         .iter()
         .enumerate()
         .map(|(i, o)| {
+            let o = o.borrow();
             let Some(p1) = on_table(o, cam1) else {
                 return Ok(None);
             };
@@ -374,7 +376,7 @@ pub fn stereo_heights(
             stereo_height(
                 o,
                 cam1,
-                &objs2[j],
+                objs2[j].borrow(),
                 cam2,
                 prism.get(i).copied().unwrap_or(false),
             )

@@ -1,12 +1,17 @@
 //! Grasp planning (thesis §2.3.2, DESIGN.md §6 step 2, issue 4): the `thesis` baseline and the
 //! `improved` method, both from the same object models.
 
+pub mod candidates;
 pub mod cli;
 pub mod footprint;
 pub mod geom;
+pub mod model;
+pub mod object;
 pub mod plan;
 pub mod quality;
+pub mod refine;
 pub mod segments;
+pub mod select;
 
 pub use plan::{GraspPlan, Method, Params, plan};
 

@@ -3,7 +3,13 @@
 //! of mass and a conservative mass). The simulator's judge checks the true polygon; this is what the
 //! `improved` method scores with.
 
+use super::candidates::Raw;
 use super::geom::{self, P2};
+use super::plan::{Candidate, Params, Score};
+use super::segments::Pair;
+use crate::vision::camera::Camera;
+use nalgebra::Point3;
+use rt_config::GraspConfig;
 use serde::Serialize;
 
 /// Gripper geometry and force (config `[gripper]`, `[judge]`).
@@ -246,6 +252,221 @@ pub fn evaluate(
     e
 }
 
+/// Scores the improved method's candidates `raws` of one object (footprint `poly`, centre-of-mass
+/// estimate `com`, height if known, the other objects' footprints): each is evaluated on the
+/// estimated footprint, opened as wide as the neighbours allow, perturbed by ±σ, and ranked by
+/// the positioning share × the share of friction / contact / centre-of-mass cases in which the
+/// grip holds the torque, with a mass from the footprint's volume. Best first.
+#[allow(clippy::too_many_arguments)]
+pub fn rank(
+    params: &Params,
+    cam: &Camera,
+    poly: &[P2],
+    com: P2,
+    height: Option<f64>,
+    others: &[Vec<P2>],
+    pairs: &[Pair],
+    raws: &[Raw],
+    (w, h): (f64, f64),
+) -> Vec<Candidate> {
+    let cfg = &params.grasp;
+    let jaws = &params.jaws;
+    let margin = cfg.border_margin_px;
+    let in_view = move |p: P2, z: f64| match cam.table_to_pixel(&Point3::new(p[0], p[1], z)) {
+        Some((u, v)) => {
+            u >= margin && v >= margin && u <= w - 1.0 - margin && v <= h - 1.0 - margin
+        }
+        None => false,
+    };
+    let scene = Scene {
+        poly,
+        com,
+        height_m: height,
+        others,
+        in_view: &in_view,
+    };
+    let mass_kg = assumed_mass(cfg, poly, height);
+    let phys = Physics {
+        mass_kg,
+        mu: jaws.friction_mu,
+        com_uncertainty_m: cfg.com_uncertainty_m,
+        contact_tolerance_m: cfg.contact_tolerance_m,
+    };
+    // without a height the positions are less certain: widen the tolerance
+    let widen = if height.is_some() { 1.0 } else { 1.5 };
+    let sp = cfg.sigma_position_m * widen;
+    let sy = cfg.sigma_yaw_rad * widen;
+    let mut out: Vec<Candidate> = raws
+        .iter()
+        .map(|r| {
+            let mut jw = *jaws;
+            let mut e = evaluate(&scene, &jw, &phys, r.centre, r.yaw, None);
+            // an estimated extent just over the limit may be the outline's error (a wall pixel,
+            // a hair of shadow): such a grasp is checked with the clearance cut by that error and
+            // ranks below every grasp that fits, above those predicted to pivot
+            let mut tight = false;
+            if e.outcome == Predicted::TooWide
+                && e.extent_m <= jaws.max_opening_m - jaws.clearance_m + WIDTH_TOLERANCE_M
+            {
+                jw.clearance_m = (jaws.clearance_m - WIDTH_TOLERANCE_M).max(0.0);
+                let relaxed = evaluate(&scene, &jw, &phys, r.centre, r.yaw, None);
+                if relaxed.outcome == Predicted::Success {
+                    e = relaxed;
+                    tight = true;
+                }
+            }
+            let jaws = &jw;
+            if e.outcome == Predicted::Success {
+                // open as wide as the neighbours allow: tolerates positioning error
+                let min_open = e.opening_m;
+                let mut o = jaws.max_opening_m;
+                while o > min_open + 1e-9 {
+                    let w = evaluate(&scene, jaws, &phys, e.centre, r.yaw, Some(o));
+                    if w.outcome == Predicted::Success {
+                        e.opening_m = o;
+                        break;
+                    }
+                    o -= 0.005;
+                }
+            }
+            let mut robust = None;
+            let mut torsion = None;
+            let total = if e.outcome == Predicted::Success {
+                let a = geom::unit(r.yaw);
+                let b = [-a[1], a[0]];
+                let perturb = [
+                    (geom::scale(a, sp), 0.0),
+                    (geom::scale(a, -sp), 0.0),
+                    (geom::scale(b, sp), 0.0),
+                    (geom::scale(b, -sp), 0.0),
+                    ([0.0, 0.0], sy),
+                    ([0.0, 0.0], -sy),
+                    (geom::scale(geom::add(a, b), sp), sy),
+                    (geom::scale(geom::sub(b, a), sp), -sy),
+                ];
+                let ok = perturb
+                    .iter()
+                    .filter(|(d, dy)| {
+                        let c = geom::add(e.centre, *d);
+                        let o = Some(e.opening_m);
+                        match evaluate(&scene, jaws, &phys, c, r.yaw + dy, o).outcome {
+                            Predicted::Success => true,
+                            // as the judge does: the squeeze turns the object back into the
+                            // jaws' stable orientation, the nominal one's
+                            Predicted::SlipYaw if *dy != 0.0 => {
+                                evaluate(&scene, jaws, &phys, c, r.yaw, o).outcome
+                                    == Predicted::Success
+                            }
+                            _ => false,
+                        }
+                    })
+                    .count();
+                let frac = ok as f64 / perturb.len() as f64;
+                robust = Some(frac);
+                let held = torsion_hold_share(&e, jaws, &phys);
+                torsion = Some(held);
+                let fits = 1.0 + 2.0 * frac * held + 0.1 * e.torsion_margin.tanh();
+                if tight {
+                    TIGHT_BASE + 0.25 * (fits - 1.0)
+                } else {
+                    fits
+                }
+            } else if e.outcome.is_physics_only() {
+                -1.0 + 0.5 * e.torsion_margin.tanh()
+            } else {
+                -3.0
+            };
+            let pair = r.pair.map(|k| &pairs[k]);
+            let centre = e.centre;
+            let mid_px = cam
+                .table_to_pixel(&Point3::new(centre[0], centre[1], height.unwrap_or(0.0)))
+                .map(|(u, v)| [u, v])
+                .unwrap_or([f64::NAN, f64::NAN]);
+            Candidate {
+                source: r.source,
+                segments_px: pair.map(|p| [p.a.as_array(), p.b.as_array()]),
+                common_px: pair.map(|p| p.common_px),
+                midpoint_px: mid_px,
+                x_m: centre[0],
+                y_m: centre[1],
+                yaw_rad: geom::wrap_axis(r.yaw),
+                opening_m: if e.opening_m > 0.0 {
+                    e.opening_m
+                } else {
+                    jaws.max_opening_m
+                },
+                overlap_m: pair.map(|p| p.overlap_m).unwrap_or(e.contact_length_m),
+                distance_m: e.extent_m,
+                score: Score {
+                    total,
+                    predicted: Some(e.outcome),
+                    eval: Some(e),
+                    robust_pass: robust,
+                    torsion_hold: torsion,
+                    interior_frac: r.interior,
+                    centroid_offset_m: Some(geom::dist(centre, com)),
+                },
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| {
+        b.score.total.total_cmp(&a.score.total).then(
+            a.score
+                .centroid_offset_m
+                .unwrap_or(0.0)
+                .total_cmp(&b.score.centroid_offset_m.unwrap_or(0.0)),
+        )
+    });
+    out
+}
+
+/// How much an estimated extent may exceed the jaws' limit and still be tried (m) …
+const WIDTH_TOLERANCE_M: f64 = 0.002;
+/// … ranked from here (below every grasp that fits, ≥ 1; above those that pivot, ≤ −0.5).
+const TIGHT_BASE: f64 = -0.45;
+
+/// The mass the torsion checks assume: footprint area × height × the conservative density, at
+/// most the conservative mass (which is all there is without a height).
+fn assumed_mass(cfg: &GraspConfig, poly: &[P2], height: Option<f64>) -> f64 {
+    match height {
+        Some(h) if cfg.conservative_density_kg_m3 > 0.0 => {
+            (geom::signed_area(poly).abs() * h.max(0.0) * cfg.conservative_density_kg_m3)
+                .clamp(MIN_ASSUMED_MASS_KG, cfg.conservative_mass_kg)
+        }
+        _ => cfg.conservative_mass_kg,
+    }
+}
+
+/// Lightest mass assumed (a thin sheet's estimated height may be near zero).
+const MIN_ASSUMED_MASS_KG: f64 = 0.02;
+
+/// Share of the cases in which the grip holds the lift torque (soft-finger limit, grasp-judge.md
+/// §5.1 step 7): μ over the judge's range (0.25–0.5), the contact a line or, when the jaw is
+/// turned by more than the edge tolerance (about half the time under 2° of yaw error), a vertex
+/// of pad radius, and the centre of mass anywhere within its uncertainty of the estimated distance
+/// from the contact line. A grasp far from the centroid of a heavy object holds in few of
+/// them; the additive torsion margin alone let the positioning-error share outweigh it.
+fn torsion_hold_share(e: &Eval, jaws: &Jaws, phys: &Physics) -> f64 {
+    let w = phys.mass_kg * 9.81;
+    let u = phys.com_uncertainty_m;
+    // `com_distance_m` holds one uncertainty already (quality::evaluate's conservative distance)
+    let d0 = (e.com_distance_m - u).max(0.0);
+    let mut held = 0.0;
+    let mut total = 0.0;
+    for mu in [0.25, 0.3125, 0.375, 0.4375, 0.5] {
+        for (r, weight) in [(e.r_eff_m, 0.55), (jaws.pad_radius_m, 0.45)] {
+            for d in [-u, -0.5 * u, 0.0, 0.5 * u, u].map(|t| (d0 + t).abs()) {
+                let n_req = w / (2.0 * mu) * (1.0 + (d / r.max(1e-4)).powi(2)).sqrt();
+                total += weight;
+                if n_req <= jaws.force_n {
+                    held += weight;
+                }
+            }
+        }
+    }
+    held / total
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -410,5 +631,61 @@ mod tests {
         };
         let e = evaluate(&scene, &Jaws::default(), &phys, [0.0, 0.0], 0.9, None);
         assert_eq!(e.outcome, Predicted::SlipYaw, "{e:?}");
+    }
+}
+
+#[cfg(test)]
+mod torsion_tests {
+    use super::*;
+
+    fn eval_at(com_distance_m: f64, r_eff_m: f64) -> Eval {
+        Eval {
+            outcome: Predicted::Success,
+            extent_m: 0.06,
+            opening_m: 0.069,
+            contact_length_m: 0.02,
+            r_eff_m,
+            antipodal_deg: 0.0,
+            com_distance_m,
+            n_required_n: 0.0,
+            torsion_margin: 1.0,
+            centre: [0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn a_heavy_object_held_far_from_its_centroid_holds_in_fewer_cases() {
+        let jaws = Jaws::default();
+        let heavy = Physics {
+            mass_kg: 0.3,
+            mu: 0.25,
+            com_uncertainty_m: 0.005,
+            contact_tolerance_m: 0.0009,
+        };
+        let near = torsion_hold_share(&eval_at(0.005, 0.02), &jaws, &heavy);
+        let far = torsion_hold_share(&eval_at(0.045, 0.02), &jaws, &heavy);
+        assert!(near > far + 0.2, "near {near} far {far}");
+        // a light one holds wherever the contact is a line, and near the centre at a vertex too
+        let light = Physics {
+            mass_kg: 0.02,
+            ..heavy
+        };
+        assert!(torsion_hold_share(&eval_at(0.005, 0.02), &jaws, &light) > 0.99);
+        assert!(torsion_hold_share(&eval_at(0.045, 0.02), &jaws, &light) >= 0.55);
+    }
+
+    #[test]
+    fn the_assumed_mass_follows_the_volume_up_to_the_conservative_mass() {
+        let cfg = GraspConfig {
+            conservative_mass_kg: 0.3,
+            conservative_density_kg_m3: 2500.0,
+            ..GraspConfig::default()
+        };
+        let pen = geom::rect([0.0, 0.0], [1.0, 0.0], 0.07, 0.0055); // 140 × 11 mm
+        let m = assumed_mass(&cfg, &pen, Some(0.011));
+        assert!((m - 0.0423).abs() < 0.001, "{m}");
+        let brick = geom::rect([0.0, 0.0], [1.0, 0.0], 0.065, 0.031);
+        assert_eq!(assumed_mass(&cfg, &brick, Some(0.085)), 0.3);
+        assert_eq!(assumed_mass(&cfg, &pen, None), 0.3);
     }
 }

@@ -18,6 +18,7 @@ use opencv::core::{self, Mat, Point, Scalar, Size, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
 use rt_config::GraspConfig;
+use std::borrow::Borrow;
 
 /// Tuning of the whole-image table model.
 #[derive(Debug, Clone, Copy)]
@@ -139,9 +140,9 @@ pub fn fit_table(s: &Mat, exclude: &Mat, step: usize) -> opencv::Result<Option<T
 
 /// The frame smoothed, the known objects' mask (filled, grown by the margin) and the table
 /// surface fitted outside them.
-fn table_and_known(
+fn table_and_known<K: Borrow<ObjectModel>>(
     gray: &Mat,
-    known: &[ObjectModel],
+    known: &[K],
     p: &DiscoverParams,
 ) -> opencv::Result<(Mat, Mat, Option<TableSurface>)> {
     let (w, h) = (gray.cols(), gray.rows());
@@ -158,7 +159,7 @@ fn table_and_known(
     if !known.is_empty() {
         let polys: Vector<Vector<Point>> = known
             .iter()
-            .map(|m| Vector::<Point>::from_slice(&m.contour))
+            .map(|m| Vector::<Point>::from_slice(&m.borrow().contour))
             .collect();
         imgproc::fill_poly(
             &mut known_mask,
@@ -181,9 +182,9 @@ fn table_and_known(
 /// The outer contours of every region that differs from the table (the known objects included,
 /// not only what they miss), closed 9 × 9: an object's whole extent where the thesis threshold
 /// and the local region saw a fragment of a low-contrast object.
-pub fn deviating_regions(
+pub fn deviating_regions<K: Borrow<ObjectModel>>(
     gray: &Mat,
-    known: &[ObjectModel],
+    known: &[K],
     p: &DiscoverParams,
 ) -> opencv::Result<Vec<Vec<Point>>> {
     let (smooth, _, surf) = table_and_known(gray, known, p)?;
@@ -262,9 +263,9 @@ const MIN_TABLE_ENERGY: f32 = 4.0;
 /// an object the threshold already sees). Grown by half the energy window, which the strong edge
 /// of an object's wall eats. A low-contrast, untextured object top (a dull red box on light wood)
 /// differs from the table in nothing else. Larger first.
-pub fn smooth_surfaces(
+pub fn smooth_surfaces<K: Borrow<ObjectModel>>(
     gray: &Mat,
-    known: &[ObjectModel],
+    known: &[K],
     p: &DiscoverParams,
 ) -> opencv::Result<Vec<Vec<Point>>> {
     let (w, h) = (gray.cols(), gray.rows());
@@ -374,9 +375,9 @@ fn deviations(
 }
 
 /// Objects in `gray` that none of `known` covers (larger first).
-pub fn unmodelled_objects(
+pub fn unmodelled_objects<K: Borrow<ObjectModel>>(
     gray: &Mat,
-    known: &[ObjectModel],
+    known: &[K],
     cfg: &GraspConfig,
     p: &DiscoverParams,
 ) -> opencv::Result<Vec<ObjectModel>> {
@@ -503,7 +504,7 @@ mod tests {
         assert!(
             unmodelled_objects(
                 &img,
-                &[],
+                &[] as &[ObjectModel],
                 &GraspConfig::default(),
                 &DiscoverParams::default()
             )
@@ -517,7 +518,8 @@ mod tests {
     fn a_smooth_top_as_bright_as_the_textured_table_is_a_smooth_surface_and_a_dark_one_is_not() {
         // at 130–190 the table is about 150–158 grey; the top differs only by lacking the grain
         let img = table(&[((130, 80, 190, 140), 155.0), ((30, 150, 90, 200), 70.0)]);
-        let found = smooth_surfaces(&img, &[], &DiscoverParams::default()).unwrap();
+        let found =
+            smooth_surfaces(&img, &[] as &[ObjectModel], &DiscoverParams::default()).unwrap();
         assert_eq!(found.len(), 1, "{} surfaces", found.len());
         let cv = Vector::<Point>::from_slice(&found[0]);
         let b = imgproc::bounding_rect(&cv).unwrap();
@@ -552,7 +554,7 @@ mod tests {
         )
         .unwrap();
         assert!(
-            smooth_surfaces(&img, &[], &DiscoverParams::default())
+            smooth_surfaces(&img, &[] as &[ObjectModel], &DiscoverParams::default())
                 .unwrap()
                 .is_empty()
         );
@@ -564,7 +566,7 @@ mod tests {
         let img = table(&[((200, 60, 260, 90), 175.0), ((60, 140, 130, 170), 70.0)]);
         let cfg = GraspConfig::default();
         let p = DiscoverParams::default();
-        let found = unmodelled_objects(&img, &[], &cfg, &p).unwrap();
+        let found = unmodelled_objects(&img, &[] as &[ObjectModel], &cfg, &p).unwrap();
         assert_eq!(
             found.len(),
             2,
