@@ -104,6 +104,9 @@ pub struct GraspConfig {
     /// Improved method: the calibrated light position in the table frame (metres); a cast shadow
     /// lies on the side of an object away from it. z ≤ 0 = unknown.
     pub light_pos_m: [f64; 3],
+    /// Improved method: an object whose best grasp has a predicted p_success below this has no
+    /// plan (the reason says so): how infeasible objects are rejected.
+    pub min_p_success: f64,
 }
 
 impl Default for GraspConfig {
@@ -129,6 +132,7 @@ impl Default for GraspConfig {
             stereo_baseline_m: 0.05,
             top_k: 5,
             light_pos_m: [0.0, 0.0, 0.0],
+            min_p_success: 0.5,
         }
     }
 }
@@ -179,6 +183,7 @@ impl GraspConfig {
         for (i, v) in self.light_pos_m.iter().enumerate() {
             c.range(&format!("light_pos_m[{i}]"), *v, -10.0, 10.0);
         }
+        c.range("min_p_success", self.min_p_success, 0.0, 1.0);
     }
 }
 

@@ -151,6 +151,7 @@ pub(crate) fn pair_candidate(
         opening_m: jaws.max_opening_m,
         overlap_m: p.overlap_m,
         distance_m: p.distance_m,
+        p_success: None,
         score: Score {
             total,
             predicted: None,

@@ -135,6 +135,9 @@ pub struct Candidate {
     pub overlap_m: f64,
     /// Width between the jaw contacts (D of the thesis for Hough pairs).
     pub distance_m: f64,
+    /// Improved method: the predicted probability that the grasp holds
+    /// ([`quality::predicted_p_success`]); `null` for thesis, which predicts none.
+    pub p_success: Option<f64>,
     pub score: Score,
 }
 
@@ -176,6 +179,8 @@ pub struct Selected {
     pub overlap_m: f64,
     pub source: &'static str,
     pub score_total: f64,
+    /// The selected candidate's predicted p_success (`null` for thesis).
+    pub p_success: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -314,13 +319,21 @@ pub fn plan(
                         );
                         // geometry must work; mass and friction are unknown, so a grasp that only
                         // fails the conservative torsion/lift check is still the best there is
-                        op.planned = cands.first().is_some_and(|c| {
+                        let best = cands.first();
+                        let geometry_ok = best.is_some_and(|c| {
                             c.score
                                 .predicted
                                 .is_some_and(|p| p == Predicted::Success || p.is_physics_only())
                         });
+                        let p_best = best.and_then(|c| c.p_success).unwrap_or(0.0);
+                        op.planned = geometry_ok && p_best >= cfg.min_p_success;
                         if !op.planned {
-                            op.reason = Some(match cands.first().and_then(|c| c.score.predicted) {
+                            op.reason = Some(match best.and_then(|c| c.score.predicted) {
+                                Some(p) if geometry_ok => format!(
+                                    "the best grasp's predicted p_success {p_best:.2} is below \
+                                     [grasp] min_p_success {:.2} (it predicts {p:?})",
+                                    cfg.min_p_success
+                                ),
                                 Some(p) => format!(
                                     "no grasp predicted to hold; best candidate predicts {p:?}"
                                 ),

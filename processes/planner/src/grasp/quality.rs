@@ -331,6 +331,7 @@ pub fn rank(
             }
             let mut robust = None;
             let mut torsion = None;
+            let mut p_raw = 0.0;
             let total = if e.outcome == Predicted::Success {
                 let a = geom::unit(r.yaw);
                 let b = [-a[1], a[0]];
@@ -365,6 +366,7 @@ pub fn rank(
                 robust = Some(frac);
                 let held = torsion_hold_share(&e, jaws, &phys);
                 torsion = Some(held);
+                p_raw = frac * held * if tight { TIGHT_SHARE } else { 1.0 };
                 let fits = 1.0 + 2.0 * frac * held + 0.1 * e.torsion_margin.tanh();
                 if tight {
                     TIGHT_BASE + 0.25 * (fits - 1.0)
@@ -372,6 +374,9 @@ pub fn rank(
                     fits
                 }
             } else if e.outcome.is_physics_only() {
+                let held = torsion_hold_share(&e, jaws, &phys);
+                torsion = Some(held);
+                p_raw = PHYSICS_ONLY_SHARE * held;
                 -1.0 + 0.5 * e.torsion_margin.tanh()
             } else {
                 -3.0
@@ -397,6 +402,7 @@ pub fn rank(
                 },
                 overlap_m: pair.map(|p| p.overlap_m).unwrap_or(e.contact_length_m),
                 distance_m: e.extent_m,
+                p_success: Some(predicted_p_success(p_raw)),
                 score: Score {
                     total,
                     predicted: Some(e.outcome),
@@ -418,6 +424,27 @@ pub fn rank(
         )
     });
     out
+}
+
+/// Share of a tight grasp's (extent over the limit by the outline's error) perturbed cases that
+/// count as holding: the true extent is as likely over the limit as under it.
+const TIGHT_SHARE: f64 = 0.5;
+/// Share of a grasp that holds only under a lighter mass or a higher μ than the conservative
+/// check's: the torsion cases over the μ range count, but the positioning error is unchecked.
+const PHYSICS_ONLY_SHARE: f64 = 0.5;
+/// The raw share r of the planner's own cases in which a grasp holds (positioning × torsion
+/// cases) maps to the predicted p_success = σ(A + B·logit r), r clamped to [0.005, 0.995]:
+/// Platt scaling, fitted (least Brier score) on the generated tuning scenes of seed 11 (60 scenes,
+/// 207 object trials), never on named objects or held-out seeds. The raw share is overconfident
+/// (raw ≥ 0.9: 66 % judged successes), hence the flat slope.
+const CALIBRATION_A: f64 = -0.7;
+const CALIBRATION_B: f64 = 0.3;
+
+/// The calibrated predicted p_success of a grasp whose raw holding share is `raw`.
+pub fn predicted_p_success(raw: f64) -> f64 {
+    let r = raw.clamp(0.005, 0.995);
+    let z = CALIBRATION_A + CALIBRATION_B * (r / (1.0 - r)).ln();
+    1.0 / (1.0 + (-z).exp())
 }
 
 /// How much an estimated extent may exceed the jaws' limit and still be tried (m) …
@@ -637,6 +664,18 @@ mod tests {
 #[cfg(test)]
 mod torsion_tests {
     use super::*;
+
+    #[test]
+    fn predicted_p_success_is_monotone_and_never_certain() {
+        let mut last = 0.0;
+        for k in 0..=100 {
+            let p = predicted_p_success(k as f64 / 100.0);
+            assert!(p > 0.0 && p < 1.0, "{p}");
+            assert!(p >= last, "monotone at {k}: {p} < {last}");
+            last = p;
+        }
+        assert!(predicted_p_success(1.0) > predicted_p_success(0.0) + 0.5);
+    }
 
     fn eval_at(com_distance_m: f64, r_eff_m: f64) -> Eval {
         Eval {

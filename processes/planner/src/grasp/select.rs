@@ -37,6 +37,7 @@ pub fn select(
                 overlap_m: c.overlap_m,
                 source: c.source,
                 score_total: c.score.total,
+                p_success: c.p_success,
             };
             let pose = gripper_pose(cam, &sel);
             (Some(sel), None, Some(pose))

@@ -86,6 +86,46 @@ fn block_improved_agrees_and_reports_components() {
         "{c:?}"
     );
     assert!(c.score.robust_pass.unwrap() > 0.7, "{c:#?}");
+    let p = c.p_success.expect("improved predicts p_success");
+    assert!(p > 0.5 && p < 1.0, "{c:#?}");
+    assert_eq!(s.p_success, Some(p));
+    // the thesis method predicts none
+    let t = run(
+        &[box_prism(-0.03, 0.02, yaw, 0.10, 0.02, 0.02, 35.0)],
+        Method::Thesis,
+    );
+    assert_eq!(t.selected.as_ref().expect("a grasp").p_success, None);
+}
+
+#[test]
+fn below_min_p_success_the_answer_is_no_plan_with_the_reason() {
+    let block = box_prism(-0.03, 0.02, -0.7, 0.10, 0.02, 0.02, 35.0);
+    let planned = run(std::slice::from_ref(&block), Method::Improved);
+    let p = planned.objects[0].candidates[0].p_success.unwrap();
+    let cam = camera_at(0.0, 0.0);
+    let img = synthetic::render(&cam, &[block], 185.0, 3.0, 1).unwrap();
+    let mut strict = params();
+    strict.grasp.min_p_success = (p + 1e-6).min(1.0);
+    let rejected = plan(
+        &strict,
+        Method::Improved,
+        Frame {
+            gray: &img,
+            camera: &cam,
+        },
+        None,
+    )
+    .unwrap();
+    assert!(rejected.selected.is_none(), "{:?}", rejected.selected);
+    let o = &rejected.objects[0];
+    assert!(!o.planned);
+    assert!(
+        o.reason.as_deref().unwrap_or("").contains("min_p_success"),
+        "{:?}",
+        o.reason
+    );
+    // the candidate and its prediction are still reported
+    assert_eq!(o.candidates[0].p_success, Some(p));
 }
 
 #[test]
