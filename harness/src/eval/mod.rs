@@ -65,6 +65,9 @@ pub struct TrialRecord {
     pub grasp: Option<Grasp>,
     pub source: Option<String>,
     pub p_success: f64,
+    /// The planner's own predicted p_success for this object (its best candidate's, planned or
+    /// not; 0 when the object was not found); `None` when the method predicts none (thesis).
+    pub predicted_p: Option<f64>,
     pub success: bool,
     /// Noise-free outcome with the scenario's physics, `NO_PLAN` without a grasp.
     pub outcome: String,
@@ -138,6 +141,71 @@ pub struct BorderStudy {
     pub centre_error_mono_mm_mean: Option<f64>,
 }
 
+/// One decile of predicted p_success in the reliability diagram.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReliabilityBin {
+    /// Predicted p in [lo, hi) (the last bin includes 1).
+    pub lo: f64,
+    pub hi: f64,
+    pub trials: usize,
+    pub mean_predicted: f64,
+    /// Share of these trials the judge calls a success.
+    pub judged_success_rate: f64,
+}
+
+/// The calibration of the planner's predicted p_success against the judge.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    /// Mean over trials of (predicted p − s)², s = 1 for a success (robust p ≥ 0.5), else 0.
+    pub brier: f64,
+    pub trials: usize,
+    pub reliability: Vec<ReliabilityBin>,
+}
+
+/// Brier score and reliability diagram (deciles) of `(predicted p, success)` pairs; `None`
+/// without pairs.
+pub fn calibration(pairs: &[(f64, bool)]) -> Option<Calibration> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let s = |ok: bool| if ok { 1.0 } else { 0.0 };
+    let brier = pairs
+        .iter()
+        .map(|(p, ok)| (p - s(*ok)).powi(2))
+        .sum::<f64>()
+        / pairs.len() as f64;
+    let reliability = (0..10)
+        .map(|k| {
+            let lo = k as f64 / 10.0;
+            let hi = (k + 1) as f64 / 10.0;
+            let inb: Vec<&(f64, bool)> = pairs
+                .iter()
+                .filter(|(p, _)| *p >= lo && (*p < hi || (k == 9 && *p <= 1.0)))
+                .collect();
+            let n = inb.len();
+            let mean = |f: &dyn Fn(&(f64, bool)) -> f64| {
+                if n == 0 {
+                    0.0
+                } else {
+                    inb.iter().map(|x| f(x)).sum::<f64>() / n as f64
+                }
+            };
+            ReliabilityBin {
+                lo,
+                hi,
+                trials: n,
+                mean_predicted: mean(&|x| x.0),
+                judged_success_rate: mean(&|x| s(x.1)),
+            }
+        })
+        .collect();
+    Some(Calibration {
+        brier,
+        trials: pairs.len(),
+        reliability,
+    })
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub success_rate_feasible: f64,
@@ -146,6 +214,10 @@ pub struct Summary {
     pub min_feasible_object_rate: Option<f64>,
     pub correct_rejections: u32,
     pub rejection_cases: u32,
+    /// Failures of all trials by outcome (`NO_PLAN` without a grasp).
+    pub failure_outcomes: BTreeMap<String, u32>,
+    /// Predicted p_success against the judge (`None` for a method that predicts none).
+    pub calibration: Option<Calibration>,
     pub planning_ms: Stats,
     pub border: BorderStudy,
     pub wall_time_s: f64,
@@ -283,6 +355,20 @@ fn centre_error(jp: &JudgeParams, objs: &[JudgeObject], target: usize, g: &Grasp
     let mid = [(c[0][0] + c[1][0]) / 2.0, (c[0][1] + c[1][1]) / 2.0];
     let a = [g.yaw_rad.cos(), g.yaw_rad.sin()];
     Some(((g.x_m - mid[0]) * a[0] + (g.y_m - mid[1]) * a[1]).abs())
+}
+
+/// The planner's predicted p_success for object `obj` of the plan: its best candidate's (0 without
+/// one), `None` when the method predicts none.
+fn predicted_p_of(p: &GraspPlan, obj: Option<usize>) -> Option<f64> {
+    if p.method == Method::Thesis.name() {
+        return None;
+    }
+    Some(
+        obj.and_then(|i| p.objects.get(i))
+            .and_then(|o| o.candidates.first())
+            .and_then(|c| c.p_success)
+            .unwrap_or(0.0),
+    )
 }
 
 fn grasp_of(p: &GraspPlan, obj: usize) -> Option<(Grasp, String)> {
@@ -527,6 +613,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     grasp: planned.as_ref().map(|(g, _)| *g),
                     source: planned.as_ref().map(|(_, s)| s.clone()),
                     p_success,
+                    predicted_p: predicted_p_of(&p, matched),
                     success,
                     outcome,
                     failure: if success { None } else { failure },
@@ -643,6 +730,18 @@ fn summarise(
         .filter(|o| o.oracle_feasible)
         .map(|o| o.feasible_successes as f64 / o.feasible_trials.max(1) as f64)
         .min_by(f64::total_cmp);
+    let mut failure_outcomes: BTreeMap<String, u32> = BTreeMap::new();
+    for o in &objects {
+        for (k, n) in &o.outcomes {
+            if *n > 0 {
+                *failure_outcomes.entry(k.clone()).or_insert(0) += n;
+            }
+        }
+    }
+    let pairs: Vec<(f64, bool)> = records
+        .iter()
+        .filter_map(|r| r.predicted_p.map(|p| (p, r.success)))
+        .collect();
     let border_r = 200.0;
     let mean_mm =
         |v: Vec<f64>| (!v.is_empty()).then(|| 1e3 * v.iter().sum::<f64>() / v.len() as f64);
@@ -697,6 +796,8 @@ fn summarise(
             min_feasible_object_rate: min_rate,
             correct_rejections: infeas.iter().filter(|r| !r.planned).count() as u32,
             rejection_cases: infeas.len() as u32,
+            failure_outcomes,
+            calibration: calibration(&pairs),
             planning_ms: stats(&pm),
             border: bs,
             wall_time_s: wall,
@@ -761,6 +862,35 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
         s.correct_rejections,
         s.rejection_cases
     )?;
+    let fails: Vec<String> = s
+        .failure_outcomes
+        .iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+    writeln!(md, "Failures by outcome: {}.\n", fails.join(", "))?;
+    match &s.calibration {
+        Some(c) => {
+            writeln!(
+                md,
+                "**Brier score** = {:.3} over {} trials (predicted p_success vs judged success).\n",
+                c.brier, c.trials
+            )?;
+            writeln!(
+                md,
+                "| predicted p | trials | mean predicted | judged success rate |"
+            )?;
+            writeln!(md, "|---|---|---|---|")?;
+            for b in &c.reliability {
+                writeln!(
+                    md,
+                    "| {:.1}–{:.1} | {} | {:.2} | {:.2} |",
+                    b.lo, b.hi, b.trials, b.mean_predicted, b.judged_success_rate
+                )?;
+            }
+            writeln!(md)?;
+        }
+        None => writeln!(md, "The method predicts no p_success (no Brier score).\n")?,
+    }
     writeln!(
         md,
         "Planning time (single-threaded, image in → GraspPlan out, {} frames): median {:.2} ms, p99 {:.2} ms, mean {:.2} ms, max {:.2} ms.\n",
@@ -840,4 +970,43 @@ pub fn run_cli(a: &EvalArgs) -> Result<()> {
         }))?
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn brier_and_reliability_of_predictions() {
+        // a perfect forecaster scores 0, a confident wrong one 1
+        assert_eq!(
+            calibration(&[(1.0, true), (0.0, false)]).unwrap().brier,
+            0.0
+        );
+        assert_eq!(
+            calibration(&[(1.0, false), (0.0, true)]).unwrap().brier,
+            1.0
+        );
+        assert!(calibration(&[]).is_none());
+        let pairs = [
+            (0.05, false),
+            (0.95, true),
+            (0.95, false),
+            (1.0, true),
+            (0.55, true),
+        ];
+        let c = calibration(&pairs).unwrap();
+        let expect =
+            (0.05f64.powi(2) + 0.05f64.powi(2) + 0.95f64.powi(2) + 0.0 + 0.45f64.powi(2)) / 5.0;
+        assert!((c.brier - expect).abs() < 1e-12, "{}", c.brier);
+        assert_eq!(c.reliability.len(), 10);
+        assert_eq!(c.reliability[0].trials, 1);
+        assert_eq!(c.reliability[5].trials, 1);
+        // the last decile holds p = 1
+        let top = &c.reliability[9];
+        assert_eq!(top.trials, 3);
+        assert!((top.judged_success_rate - 2.0 / 3.0).abs() < 1e-12);
+        assert!((top.mean_predicted - (0.95 + 0.95 + 1.0) / 3.0).abs() < 1e-12);
+        assert_eq!(c.reliability.iter().map(|b| b.trials).sum::<usize>(), 5);
+    }
 }
