@@ -450,6 +450,13 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                 skipped.push(file.display().to_string());
                 continue;
             }
+            // the generator's output is fixed by its seed (the held-out set by its hashes): a
+            // scene the loader rejects is reported and left out, not a reason to stop
+            Err(e) if matches!(source, Source::Generated(..)) => {
+                tracing::warn!("eval-grasp: skipped invalid generated scene: {e}");
+                skipped.push(format!("{} (invalid: {e})", file.display()));
+                continue;
+            }
             Err(e) => return Err(e.into()),
         };
         let stem = file
@@ -932,7 +939,11 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
         )?;
     }
     if !r.skipped.is_empty() {
-        writeln!(md, "\nSkipped (dataset missing): {}", r.skipped.join(", "))?;
+        writeln!(
+            md,
+            "\nSkipped (dataset missing or invalid): {}",
+            r.skipped.join(", ")
+        )?;
     }
     std::fs::write(out.join("report.md"), md)?;
     let cats: Vec<String> = r.objects.iter().map(|o| o.name.clone()).collect();
