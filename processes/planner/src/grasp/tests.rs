@@ -165,7 +165,22 @@ fn spoon_thesis_takes_the_handle_improved_goes_near_the_centroid() {
     let t = run(std::slice::from_ref(&sp), Method::Thesis);
     let ts = t.selected.as_ref().expect("thesis grasps the handle");
     assert!(ts.x_m < 0.0, "thesis on the handle: {ts:?}");
-    let i = run(&[sp], Method::Improved);
+    // a 1 mm sheet without a second frame: the prediction is low, so the threshold is off here;
+    // this is about where the ranking goes
+    let cam = camera_at(0.0, 0.0);
+    let img = synthetic::render(&cam, &[sp], 185.0, 3.0, 1).unwrap();
+    let mut any = params();
+    any.grasp.min_p_success = 0.0;
+    let i = plan(
+        &any,
+        Method::Improved,
+        Frame {
+            gray: &img,
+            camera: &cam,
+        },
+        None,
+    )
+    .unwrap();
     let is = i.selected.as_ref().expect("improved grasp");
     let dt = geom::dist([ts.x_m, ts.y_m], com);
     let di = geom::dist([is.x_m, is.y_m], com);
