@@ -25,8 +25,12 @@ pub struct EvalArgs {
     #[arg(long, default_value = "config/tidyarm.toml")]
     pub config: PathBuf,
     /// Scenario files or folders of them (`*.toml`, sorted).
-    #[arg(long, num_args = 1.., required = true)]
+    #[arg(long, num_args = 1.., required_unless_present = "generated")]
     pub scenarios: Vec<PathBuf>,
+    /// Generated scenes `SEED:COUNT` (`robot-sim gen-scenarios --seed SEED --count COUNT`'s
+    /// scenes, generated in memory, after any `--scenarios`).
+    #[arg(long, value_parser = robot_sim::scene::generate::parse_spec)]
+    pub generated: Option<(u64, u32)>,
     /// Trials (new random poses) per object.
     #[arg(long, default_value_t = 5)]
     pub trials: u32,
@@ -61,6 +65,9 @@ pub struct TrialRecord {
     pub grasp: Option<Grasp>,
     pub source: Option<String>,
     pub p_success: f64,
+    /// The planner's own predicted p_success for this object (its best candidate's, planned or
+    /// not; 0 when the object was not found); `None` when the method predicts none (thesis).
+    pub predicted_p: Option<f64>,
     pub success: bool,
     /// Noise-free outcome with the scenario's physics, `NO_PLAN` without a grasp.
     pub outcome: String,
@@ -134,6 +141,71 @@ pub struct BorderStudy {
     pub centre_error_mono_mm_mean: Option<f64>,
 }
 
+/// One decile of predicted p_success in the reliability diagram.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReliabilityBin {
+    /// Predicted p in [lo, hi) (the last bin includes 1).
+    pub lo: f64,
+    pub hi: f64,
+    pub trials: usize,
+    pub mean_predicted: f64,
+    /// Share of these trials the judge calls a success.
+    pub judged_success_rate: f64,
+}
+
+/// The calibration of the planner's predicted p_success against the judge.
+#[derive(Debug, Clone, Serialize)]
+pub struct Calibration {
+    /// Mean over trials of (predicted p − s)², s = 1 for a success (robust p ≥ 0.5), else 0.
+    pub brier: f64,
+    pub trials: usize,
+    pub reliability: Vec<ReliabilityBin>,
+}
+
+/// Brier score and reliability diagram (deciles) of `(predicted p, success)` pairs; `None`
+/// without pairs.
+pub fn calibration(pairs: &[(f64, bool)]) -> Option<Calibration> {
+    if pairs.is_empty() {
+        return None;
+    }
+    let s = |ok: bool| if ok { 1.0 } else { 0.0 };
+    let brier = pairs
+        .iter()
+        .map(|(p, ok)| (p - s(*ok)).powi(2))
+        .sum::<f64>()
+        / pairs.len() as f64;
+    let reliability = (0..10)
+        .map(|k| {
+            let lo = k as f64 / 10.0;
+            let hi = (k + 1) as f64 / 10.0;
+            let inb: Vec<&(f64, bool)> = pairs
+                .iter()
+                .filter(|(p, _)| *p >= lo && (*p < hi || (k == 9 && *p <= 1.0)))
+                .collect();
+            let n = inb.len();
+            let mean = |f: &dyn Fn(&(f64, bool)) -> f64| {
+                if n == 0 {
+                    0.0
+                } else {
+                    inb.iter().map(|x| f(x)).sum::<f64>() / n as f64
+                }
+            };
+            ReliabilityBin {
+                lo,
+                hi,
+                trials: n,
+                mean_predicted: mean(&|x| x.0),
+                judged_success_rate: mean(&|x| s(x.1)),
+            }
+        })
+        .collect();
+    Some(Calibration {
+        brier,
+        trials: pairs.len(),
+        reliability,
+    })
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
     pub success_rate_feasible: f64,
@@ -142,6 +214,10 @@ pub struct Summary {
     pub min_feasible_object_rate: Option<f64>,
     pub correct_rejections: u32,
     pub rejection_cases: u32,
+    /// Failures of all trials by outcome (`NO_PLAN` without a grasp).
+    pub failure_outcomes: BTreeMap<String, u32>,
+    /// Predicted p_success against the judge (`None` for a method that predicts none).
+    pub calibration: Option<Calibration>,
     pub planning_ms: Stats,
     pub border: BorderStudy,
     pub wall_time_s: f64,
@@ -157,6 +233,24 @@ pub struct Report {
     pub objects: Vec<ObjectSummary>,
     pub summary: Summary,
     pub trials: Vec<TrialRecord>,
+}
+
+/// Where a scenario comes from.
+enum Source {
+    File(PathBuf),
+    /// Scene i of generator seed S, generated in memory.
+    Generated(u64, u32),
+}
+
+impl Source {
+    /// The file, or the name the generated scene's file would have (`generated/S/scene-0000.toml`).
+    fn path(&self) -> PathBuf {
+        match self {
+            Source::File(f) => f.clone(),
+            Source::Generated(seed, i) => PathBuf::from(format!("generated/{seed}"))
+                .join(robot_sim::scene::generate::file_name(*i)),
+        }
+    }
 }
 
 fn scenario_files(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
@@ -263,6 +357,20 @@ fn centre_error(jp: &JudgeParams, objs: &[JudgeObject], target: usize, g: &Grasp
     Some(((g.x_m - mid[0]) * a[0] + (g.y_m - mid[1]) * a[1]).abs())
 }
 
+/// The planner's predicted p_success for object `obj` of the plan: its best candidate's (0 without
+/// one), `None` when the method predicts none.
+fn predicted_p_of(p: &GraspPlan, obj: Option<usize>) -> Option<f64> {
+    if p.method == Method::Thesis.name() {
+        return None;
+    }
+    Some(
+        obj.and_then(|i| p.objects.get(i))
+            .and_then(|o| o.candidates.first())
+            .and_then(|c| c.p_success)
+            .unwrap_or(0.0),
+    )
+}
+
 fn grasp_of(p: &GraspPlan, obj: usize) -> Option<(Grasp, String)> {
     let o = p.objects.get(obj)?;
     if !o.planned {
@@ -296,7 +404,13 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
     let cam2 = planner_camera(&cfg, &q, baseline)?;
     let setup = render::RenderSetup::from_config(&cfg);
     let view = render::view_region(&setup, &cam_true);
-    let files = scenario_files(&a.scenarios)?;
+    let mut files: Vec<Source> = scenario_files(&a.scenarios)?
+        .into_iter()
+        .map(Source::File)
+        .collect();
+    if let Some((seed, count)) = a.generated {
+        files.extend((0..count).map(|i| Source::Generated(seed, i)));
+    }
     let frames_dir = a.out.join("frames");
     let overlays_dir = a.out.join("overlays");
     if !a.no_images {
@@ -318,12 +432,29 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
     let mut skipped = Vec::new();
     let mut used = Vec::new();
     let n_files = files.len();
-    for (fi, file) in files.iter().enumerate() {
-        let base = match render::load_scene(&cfg, file) {
+    for (fi, source) in files.iter().enumerate() {
+        let file = source.path();
+        let file = &file;
+        let loaded = match source {
+            Source::File(f) => render::load_scene(&cfg, f),
+            Source::Generated(seed, i) => render::load_scene_text(
+                &cfg,
+                &robot_sim::scene::generate::scene_text(*seed, *i),
+                file,
+            ),
+        };
+        let base = match loaded {
             Ok(s) => s,
             Err(e) if e.is_dataset_missing() => {
                 tracing::warn!("eval-grasp: skipped {}: {e}", file.display());
                 skipped.push(file.display().to_string());
+                continue;
+            }
+            // the generator's output is fixed by its seed (the held-out set by its hashes): a
+            // scene the loader rejects is reported and left out, not a reason to stop
+            Err(e) if matches!(source, Source::Generated(..)) => {
+                tracing::warn!("eval-grasp: skipped invalid generated scene: {e}");
+                skipped.push(format!("{} (invalid: {e})", file.display()));
                 continue;
             }
             Err(e) => return Err(e.into()),
@@ -489,6 +620,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                     grasp: planned.as_ref().map(|(g, _)| *g),
                     source: planned.as_ref().map(|(_, s)| s.clone()),
                     p_success,
+                    predicted_p: predicted_p_of(&p, matched),
                     success,
                     outcome,
                     failure: if success { None } else { failure },
@@ -605,6 +737,18 @@ fn summarise(
         .filter(|o| o.oracle_feasible)
         .map(|o| o.feasible_successes as f64 / o.feasible_trials.max(1) as f64)
         .min_by(f64::total_cmp);
+    let mut failure_outcomes: BTreeMap<String, u32> = BTreeMap::new();
+    for o in &objects {
+        for (k, n) in &o.outcomes {
+            if *n > 0 {
+                *failure_outcomes.entry(k.clone()).or_insert(0) += n;
+            }
+        }
+    }
+    let pairs: Vec<(f64, bool)> = records
+        .iter()
+        .filter_map(|r| r.predicted_p.map(|p| (p, r.success)))
+        .collect();
     let border_r = 200.0;
     let mean_mm =
         |v: Vec<f64>| (!v.is_empty()).then(|| 1e3 * v.iter().sum::<f64>() / v.len() as f64);
@@ -659,6 +803,8 @@ fn summarise(
             min_feasible_object_rate: min_rate,
             correct_rejections: infeas.iter().filter(|r| !r.planned).count() as u32,
             rejection_cases: infeas.len() as u32,
+            failure_outcomes,
+            calibration: calibration(&pairs),
             planning_ms: stats(&pm),
             border: bs,
             wall_time_s: wall,
@@ -723,6 +869,35 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
         s.correct_rejections,
         s.rejection_cases
     )?;
+    let fails: Vec<String> = s
+        .failure_outcomes
+        .iter()
+        .map(|(k, n)| format!("{k} {n}"))
+        .collect();
+    writeln!(md, "Failures by outcome: {}.\n", fails.join(", "))?;
+    match &s.calibration {
+        Some(c) => {
+            writeln!(
+                md,
+                "**Brier score** = {:.3} over {} trials (predicted p_success vs judged success).\n",
+                c.brier, c.trials
+            )?;
+            writeln!(
+                md,
+                "| predicted p | trials | mean predicted | judged success rate |"
+            )?;
+            writeln!(md, "|---|---|---|---|")?;
+            for b in &c.reliability {
+                writeln!(
+                    md,
+                    "| {:.1}–{:.1} | {} | {:.2} | {:.2} |",
+                    b.lo, b.hi, b.trials, b.mean_predicted, b.judged_success_rate
+                )?;
+            }
+            writeln!(md)?;
+        }
+        None => writeln!(md, "The method predicts no p_success (no Brier score).\n")?,
+    }
     writeln!(
         md,
         "Planning time (single-threaded, image in → GraspPlan out, {} frames): median {:.2} ms, p99 {:.2} ms, mean {:.2} ms, max {:.2} ms.\n",
@@ -764,7 +939,11 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
         )?;
     }
     if !r.skipped.is_empty() {
-        writeln!(md, "\nSkipped (dataset missing): {}", r.skipped.join(", "))?;
+        writeln!(
+            md,
+            "\nSkipped (dataset missing or invalid): {}",
+            r.skipped.join(", ")
+        )?;
     }
     std::fs::write(out.join("report.md"), md)?;
     let cats: Vec<String> = r.objects.iter().map(|o| o.name.clone()).collect();
@@ -802,4 +981,43 @@ pub fn run_cli(a: &EvalArgs) -> Result<()> {
         }))?
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn brier_and_reliability_of_predictions() {
+        // a perfect forecaster scores 0, a confident wrong one 1
+        assert_eq!(
+            calibration(&[(1.0, true), (0.0, false)]).unwrap().brier,
+            0.0
+        );
+        assert_eq!(
+            calibration(&[(1.0, false), (0.0, true)]).unwrap().brier,
+            1.0
+        );
+        assert!(calibration(&[]).is_none());
+        let pairs = [
+            (0.05, false),
+            (0.95, true),
+            (0.95, false),
+            (1.0, true),
+            (0.55, true),
+        ];
+        let c = calibration(&pairs).unwrap();
+        let expect =
+            (0.05f64.powi(2) + 0.05f64.powi(2) + 0.95f64.powi(2) + 0.0 + 0.45f64.powi(2)) / 5.0;
+        assert!((c.brier - expect).abs() < 1e-12, "{}", c.brier);
+        assert_eq!(c.reliability.len(), 10);
+        assert_eq!(c.reliability[0].trials, 1);
+        assert_eq!(c.reliability[5].trials, 1);
+        // the last decile holds p = 1
+        let top = &c.reliability[9];
+        assert_eq!(top.trials, 3);
+        assert!((top.judged_success_rate - 2.0 / 3.0).abs() < 1e-12);
+        assert!((top.mean_predicted - (0.95 + 0.95 + 1.0) / 3.0).abs() < 1e-12);
+        assert_eq!(c.reliability.iter().map(|b| b.trials).sum::<usize>(), 5);
+    }
 }

@@ -86,6 +86,46 @@ fn block_improved_agrees_and_reports_components() {
         "{c:?}"
     );
     assert!(c.score.robust_pass.unwrap() > 0.7, "{c:#?}");
+    let p = c.p_success.expect("improved predicts p_success");
+    assert!(p > 0.5 && p < 1.0, "{c:#?}");
+    assert_eq!(s.p_success, Some(p));
+    // the thesis method predicts none
+    let t = run(
+        &[box_prism(-0.03, 0.02, yaw, 0.10, 0.02, 0.02, 35.0)],
+        Method::Thesis,
+    );
+    assert_eq!(t.selected.as_ref().expect("a grasp").p_success, None);
+}
+
+#[test]
+fn below_min_p_success_the_answer_is_no_plan_with_the_reason() {
+    let block = box_prism(-0.03, 0.02, -0.7, 0.10, 0.02, 0.02, 35.0);
+    let planned = run(std::slice::from_ref(&block), Method::Improved);
+    let p = planned.objects[0].candidates[0].p_success.unwrap();
+    let cam = camera_at(0.0, 0.0);
+    let img = synthetic::render(&cam, &[block], 185.0, 3.0, 1).unwrap();
+    let mut strict = params();
+    strict.grasp.min_p_success = (p + 1e-6).min(1.0);
+    let rejected = plan(
+        &strict,
+        Method::Improved,
+        Frame {
+            gray: &img,
+            camera: &cam,
+        },
+        None,
+    )
+    .unwrap();
+    assert!(rejected.selected.is_none(), "{:?}", rejected.selected);
+    let o = &rejected.objects[0];
+    assert!(!o.planned);
+    assert!(
+        o.reason.as_deref().unwrap_or("").contains("min_p_success"),
+        "{:?}",
+        o.reason
+    );
+    // the candidate and its prediction are still reported
+    assert_eq!(o.candidates[0].p_success, Some(p));
 }
 
 #[test]
@@ -125,7 +165,22 @@ fn spoon_thesis_takes_the_handle_improved_goes_near_the_centroid() {
     let t = run(std::slice::from_ref(&sp), Method::Thesis);
     let ts = t.selected.as_ref().expect("thesis grasps the handle");
     assert!(ts.x_m < 0.0, "thesis on the handle: {ts:?}");
-    let i = run(&[sp], Method::Improved);
+    // a 1 mm sheet without a second frame: the prediction is low, so the threshold is off here;
+    // this is about where the ranking goes
+    let cam = camera_at(0.0, 0.0);
+    let img = synthetic::render(&cam, &[sp], 185.0, 3.0, 1).unwrap();
+    let mut any = params();
+    any.grasp.min_p_success = 0.0;
+    let i = plan(
+        &any,
+        Method::Improved,
+        Frame {
+            gray: &img,
+            camera: &cam,
+        },
+        None,
+    )
+    .unwrap();
     let is = i.selected.as_ref().expect("improved grasp");
     let dt = geom::dist([ts.x_m, ts.y_m], com);
     let di = geom::dist([is.x_m, is.y_m], com);
