@@ -224,7 +224,7 @@ impl Replay {
                 self.in_hand = Some(entry.clone());
             }
             Record::Placed { entry } => {
-                self.next_id = self.next_id.max(entry.id + 1);
+                self.next_id = self.next_id.max(entry.id.saturating_add(1));
                 self.on_tray.retain(|e| e.id != entry.id);
                 self.on_tray.push(entry.clone());
                 self.placed_history.push(entry.clone());
@@ -281,6 +281,16 @@ impl Replay {
                 line: i + 1,
                 reason: e.to_string(),
             })?;
+            if let Record::Placed { entry } = &rec
+                && entry.id == u64::MAX
+            {
+                // the next placement would get this id again (and replace this object)
+                return Err(LedgerError::Corrupt {
+                    path: path.to_path_buf(),
+                    line: i + 1,
+                    reason: format!("placement id {} leaves no id for the next one", entry.id),
+                });
+            }
             r.apply(rec);
             good = offset;
         }
@@ -610,6 +620,28 @@ mod tests {
         assert!(l.entries().is_empty());
         assert_eq!(std::fs::metadata(&p).unwrap().len(), 0, "nothing written");
         let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+
+    #[test]
+    fn the_largest_placement_ids_neither_overflow_nor_repeat() {
+        // found by the ledger_replay fuzz target: `id + 1` overflowed on replay
+        let line = |id: u64| {
+            let e = LedgerEntry { id, ..entry(0.01) };
+            format!(
+                "{}\n",
+                serde_json::to_string(&Record::Placed { entry: e }).unwrap()
+            )
+        };
+        let r = Replay::from_bytes(line(u64::MAX - 1).as_bytes(), Path::new("l")).unwrap();
+        assert_eq!(r.next_id, u64::MAX);
+        let e = Replay::from_bytes(line(u64::MAX).as_bytes(), Path::new("l"))
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            e.contains("line 1") && e.contains("no id for the next"),
+            "{e}"
+        );
     }
 
     #[test]
