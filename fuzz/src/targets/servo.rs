@@ -7,10 +7,11 @@
 //!
 //! After every cycle it asserts the safety invariants of DESIGN.md §5 on what the KRC would
 //! execute: unless the CMD just repeats the KRC's own command (mirroring), every commanded joint
-//! position is finite and inside the limits minus the margin (or, when the arm was outside that
-//! band, no farther from it than before), every step from the previous CMD is inside the
-//! velocity limit for the robot time that passed (the final filter's 5 % slack), and the cycle
-//! made no allocation (when the binary installs `fri_servo::alloc_count::CountingAlloc`).
+//! position is finite and inside the limits minus the margin, every step from the previous CMD
+//! (for the first CMD: from the KRC's own command) is inside the velocity limit for the robot
+//! time that passed (the final filter's 5 % slack), a duplicate MSR is answered with the last CMD
+//! unchanged, and the cycle made no allocation (when the binary installs
+//! `fri_servo::alloc_count::CountingAlloc`).
 
 use crate::input::{Input, from_bytes};
 use fri_servo::alloc_count;
@@ -267,6 +268,8 @@ struct Last {
     out: [f32; JOINTS],
     robot_time_ns: u64,
     cycle: u64,
+    /// The servo commanded its own positions (not a mirror).
+    commanded: bool,
 }
 
 /// What one input did (for the tests that check the seeds reach deep states).
@@ -280,8 +283,15 @@ pub struct Summary {
     pub commanding_cycles: usize,
 }
 
-/// Asserts the invariants on one cycle's CMD.
-fn check(core: &ServoCore, msr: &Msr, out: &[f32; JOINTS], last: &Option<Last>, allocs: u64) {
+/// Asserts the invariants on one cycle's CMD; returns whether the servo commanded its own
+/// positions (false while it mirrors the KRC).
+fn check(
+    core: &ServoCore,
+    msr: &Msr,
+    out: &[f32; JOINTS],
+    last: &Option<Last>,
+    allocs: u64,
+) -> bool {
     assert_eq!(allocs, 0, "the servo cycle allocated {allocs} times");
     let st = core.state();
     if let Some(p) = last
@@ -292,16 +302,27 @@ fn check(core: &ServoCore, msr: &Msr, out: &[f32; JOINTS], last: &Option<Last>, 
             (0..JOINTS).all(|j| out[j].to_bits() == p.out[j].to_bits()),
             "a stale MSR changed the CMD"
         );
-        return;
+        return p.commanded;
     }
-    let mirroring = (0..JOINTS).all(|j| {
-        let krc = msr.data.cmd_jnt_pos[j] as f64 + msr.data.cmd_jnt_pos_fri_offset[j] as f64;
-        out[j].to_bits() == (krc as f32).to_bits()
+    let krc: [f32; JOINTS] = std::array::from_fn(|j| {
+        (msr.data.cmd_jnt_pos[j] as f64 + msr.data.cmd_jnt_pos_fri_offset[j] as f64) as f32
     });
+    let mirroring = (0..JOINTS).all(|j| out[j].to_bits() == krc[j].to_bits());
     if mirroring && st.servo_mode != servo_mode::COMMAND {
-        return;
+        return false;
     }
+    // the step is measured from the last CMD, or for the first commanded one from where the KRC
+    // stands (its own command)
+    let (prev, dt) = match last {
+        Some(p) if p.commanded => (
+            p.out,
+            st.robot_time_ns.saturating_sub(p.robot_time_ns) as f64 * 1e-9,
+        ),
+        _ => (krc, st.period_s),
+    };
     let l = &params().limits;
+    // f32 rounding of the CMD
+    let eps = 1e-6;
     for j in 0..JOINTS {
         let q = out[j] as f64;
         assert!(
@@ -313,27 +334,25 @@ fn check(core: &ServoCore, msr: &Msr, out: &[f32; JOINTS], last: &Option<Last>, 
         );
         let lo = l.q_min_rad[j] + l.position_margin_rad;
         let hi = l.q_max_rad[j] - l.position_margin_rad;
-        // f32 rounding of the CMD
-        let eps = 1e-6;
-        let outside = |x: f64| (lo - x).max(x - hi).max(0.0);
-        let prev = last.as_ref().map(|p| p.out[j] as f64);
-        let approaching = prev.is_some_and(|p| p.is_finite() && outside(q) <= outside(p) + eps);
         assert!(
-            outside(q) <= eps || approaching,
-            "joint {j}: commanded {q} rad outside [{lo}, {hi}] (previous CMD {prev:?})"
+            q >= lo - eps && q <= hi + eps,
+            "joint {j}: commanded {q} rad outside the limits minus the margin [{lo}, {hi}] \
+             (previous CMD {}, the KRC's command {})",
+            prev[j],
+            krc[j]
         );
-        if let Some(p) = last
-            && p.out[j].is_finite()
-        {
-            let dt = st.robot_time_ns.saturating_sub(p.robot_time_ns) as f64 * 1e-9;
-            let step = (q - p.out[j] as f64).abs();
+        if prev[j].is_finite() {
+            let step = (q - prev[j] as f64).abs();
             let max = l.qd_max_radps[j] * dt * 1.05 + 2.0 * eps;
             assert!(
                 step <= max,
-                "joint {j}: step {step} rad in {dt} s exceeds the velocity limit ({max} rad)"
+                "joint {j}: step {step} rad in {dt} s exceeds the velocity limit ({max} rad; \
+                 from {} to {q})",
+                prev[j]
             );
         }
     }
+    true
 }
 
 /// Runs one input.
@@ -373,13 +392,14 @@ pub fn drive(data: &[u8]) -> Summary {
         let out = core.cycle(msr, 0, stops, ring).cmd.jnt_pos;
         alloc_count::track_current_thread(false);
         let allocs = alloc_count::tracked_allocations() - before;
-        check(core, msr, &out, last, allocs);
+        let commanded = check(core, msr, &out, last, allocs);
         krc.follow(msr, &out);
         let st = core.state();
         *last = Some(Last {
             out,
             robot_time_ns: st.robot_time_ns,
             cycle: st.cycle,
+            commanded,
         });
         summary.cycles += 1;
         summary.moving_cycles += st.is_moving() as usize;

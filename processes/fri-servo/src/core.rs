@@ -20,7 +20,9 @@
 //!   accepted trajectory clears just the outcome bits of the previous motion: expired, guard,
 //!   quality BAD). A `Stop` and an `AckFaults` in the same cycle leave the stop latched.
 //! * A final filter clamps every commanded position into the limits minus the margin and every
-//!   step to the velocity limit (and latches `SAFETY_CLAMP` if it ever had to).
+//!   step to the velocity limit (and latches `SAFETY_CLAMP` if it ever had to). Command mode
+//!   starts only while the KRC's own command is finite and inside that range (else the servo
+//!   keeps mirroring), and its first step is measured from that command.
 //!
 //! [`ServoCore::cycle`] reads as its steps: sequence check → take the measurement → command or
 //! mirror → stop requests and commands → advance the motion → safety filter → CMD → state.
@@ -970,8 +972,17 @@ impl ServoCore {
             self.bad_latch = false;
         }
         if self.state.servo_mode != servo_mode::COMMAND {
-            if commandable && quality >= FRI_QUALITY_OK && !self.bad_latch && !self.shutting_down {
+            if commandable
+                && quality >= FRI_QUALITY_OK
+                && !self.bad_latch
+                && !self.shutting_down
+                && self.inside_limits(krc_cmd)
+            {
                 self.state.servo_mode = servo_mode::COMMAND;
+                // the first commanded step starts where the KRC stands, not at the last value
+                // mirrored (which the KRC may have left since)
+                self.q_out_prev = *krc_cmd;
+                self.have_out_prev = true;
             } else {
                 self.state.servo_mode = servo_mode::MIRROR;
             }
@@ -981,6 +992,17 @@ impl ServoCore {
             self.phase = Phase::Idle;
         }
         self.state.servo_mode == servo_mode::COMMAND
+    }
+
+    /// True when every joint of `q` is finite and inside the limits minus the margin: command mode
+    /// starts only there, since the final filter could otherwise reach the allowed range only
+    /// by a jump (or, for a non-finite value, not at all).
+    fn inside_limits(&self, q: &JointVector) -> bool {
+        let l = &self.p.limits;
+        (0..JOINTS).all(|j| {
+            q[j] >= l.q_min_rad[j] + l.position_margin_rad
+                && q[j] <= l.q_max_rad[j] - l.position_margin_rad
+        })
     }
 
     /// Quality BAD stops smoothly (then mirrors until quality is OK again); advances the motion.
@@ -1849,6 +1871,63 @@ mod tests {
         let s = k.step(&mut core, &mut q);
         assert_eq!(s.stop_cause, stop_cause::STOP_COMMAND);
         assert_ne!(s.faults & fault::STOP_REQUESTED, 0);
+    }
+
+    // found by the servo_cycle fuzz target: the first CMD of command mode jumped from a KRC
+    // command outside the limits minus the margin to the range's edge
+    #[test]
+    fn command_mode_waits_until_the_krc_command_is_inside_the_limits() {
+        let p = params();
+        let mut core = ServoCore::new(p.clone());
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        let hi = p.limits.q_max_rad[0] - p.limits.position_margin_rad;
+        k.q[0] = hi + 0.5 * p.limits.position_margin_rad;
+        k.fill();
+        let cmd = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(core.state().servo_mode, servo_mode::MIRROR);
+        assert_eq!(
+            cmd.cmd.jnt_pos[0], k.msr.data.cmd_jnt_pos[0],
+            "mirrors, no jump"
+        );
+        for _ in 0..5 {
+            let s = k.step(&mut core, &mut q);
+            assert_eq!(s.servo_mode, servo_mode::MIRROR);
+            assert_eq!(s.q_cmd_rad[0], k.msr.data.cmd_jnt_pos[0] as f64);
+        }
+        // jogged back inside: command mode from exactly where the KRC stands
+        k.q[0] = hi - 0.01;
+        k.fill();
+        let at = k.msr.data.cmd_jnt_pos;
+        let cmd = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(core.state().servo_mode, servo_mode::COMMAND);
+        assert_eq!(cmd.cmd.jnt_pos, at);
+        assert_eq!(core.state().faults & fault::SAFETY_CLAMP, 0);
+    }
+
+    // found by the servo_cycle fuzz target: a non-finite mirrored command became the final
+    // filter's step reference, and `clamp` panics on a NaN bound
+    #[test]
+    fn a_non_finite_command_mirrored_before_command_mode_is_no_step_reference() {
+        let p = params();
+        let mut core = ServoCore::new(p);
+        let mut k = FakeKrc::new();
+        let mut q = VecDeque::new();
+        k.msr.intf.state = FRI_STATE_MON;
+        k.msr.data.cmd_jnt_pos[2] = f32::NAN;
+        core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(core.state().servo_mode, servo_mode::MIRROR);
+        k.msr.intf.state = FRI_STATE_CMD;
+        k.fill();
+        let cmd = *core.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(core.state().servo_mode, servo_mode::COMMAND);
+        assert_eq!(cmd.cmd.jnt_pos, k.msr.data.cmd_jnt_pos);
+        // and a non-finite KRC command never starts command mode
+        k.msr.data.cmd_jnt_pos[4] = f32::INFINITY;
+        let mut fresh = ServoCore::new(params());
+        let cmd = *fresh.cycle(&k.msr, 0, &mut k.stops, &mut q);
+        assert_eq!(fresh.state().servo_mode, servo_mode::MIRROR);
+        assert_eq!(cmd.cmd.jnt_pos[4], f32::INFINITY, "mirrored, not commanded");
     }
 
     /// A ring whose producer posts a stop request right before each entry becomes visible, the
