@@ -49,7 +49,8 @@ pub const TARGETS: &[Target] = &[
     },
     Target {
         name: "scenario_toml",
-        about: "robot_sim Scene::from_toml_str; an accepted scene has finite, unique objects",
+        about: "robot_sim Scene::from_toml_str; an accepted scene has a finite light and effects and \
+                finite, unique objects",
         run: targets::scenario::run,
     },
     Target {

@@ -3,8 +3,9 @@
 //!
 //! The scene is parsed as if it lay in a folder that does not exist and the dataset root is
 //! absent, so relative `png` silhouettes fail to open instead of reading the repository.
-//! Asserts: no panic; an accepted scene has objects with unique non-empty names, a finite outer
-//! ring of at least 3 points, a finite positive area, pose, height and mass.
+//! Asserts: no panic; an accepted scene has a finite light, effects, albedo and gap, and objects
+//! with unique non-empty names, a finite outer ring of at least 3 points, a finite positive
+//! area, pose, height, mass and centre of mass.
 
 use robot_sim::scene::{LoadOptions, Scene};
 use std::path::{Path, PathBuf};
@@ -22,6 +23,19 @@ pub fn run(data: &[u8]) {
     let Ok(scene) = Scene::from_toml_str(text, path, &opts) else {
         return;
     };
+    let l = &scene.light;
+    assert!(
+        l.pos_m.iter().all(|v| v.is_finite()) && l.radius_m.is_finite() && l.intensity.is_finite(),
+        "accepted a non-finite light {l:?}"
+    );
+    let e = &scene.effects;
+    assert!(
+        [e.blur_px, e.motion_blur_px, e.motion_blur_dir_rad]
+            .iter()
+            .all(|v| v.is_finite()),
+        "accepted non-finite effects {e:?}"
+    );
+    assert!(scene.table_albedo.is_finite() && scene.min_gap_m.is_finite());
     let mut names = std::collections::HashSet::new();
     for o in &scene.objects {
         assert!(!o.name.trim().is_empty());

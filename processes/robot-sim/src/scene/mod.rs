@@ -495,6 +495,16 @@ impl Scene {
                 light.intensity = i;
             }
         }
+        for (k, v) in light.pos_m[..2].iter().enumerate() {
+            check_range(
+                &file,
+                format!("scene.light.pos_m[{k}]"),
+                *v,
+                -10.0,
+                10.0,
+                "-10..=10 m",
+            )?;
+        }
         check_range(
             &file,
             "scene.light.pos_m[2]".into(),
@@ -545,6 +555,14 @@ impl Scene {
                 effects.motion_blur_dir_rad = b;
             }
         }
+        check_range(
+            &file,
+            "scene.effects.motion_blur_dir_rad".into(),
+            effects.motion_blur_dir_rad,
+            -100.0,
+            100.0,
+            "-100..=100 rad",
+        )?;
         check_range(
             &file,
             "scene.effects.motion_blur_px".into(),
@@ -969,6 +987,27 @@ pose = { x_m = -0.05, y_m = 0.03 }
             .unwrap_err()
             .to_string();
         assert!(e.contains("shape.kind") && e.contains("silhouette"), "{e}");
+    }
+
+    // found by the scenario_toml fuzz target: TOML's nan and inf passed these keys unchecked
+    #[test]
+    fn non_finite_light_and_blur_direction_are_refused() {
+        for (from, to, key) in [
+            ("pos_m = [0.35", "pos_m = [nan", "scene.light.pos_m[0]"),
+            ("-0.25, 1.10]", "-inf, 1.10]", "scene.light.pos_m[1]"),
+            (
+                "blur_px = 0.7",
+                "blur_px = 0.7, motion_blur_dir_rad = inf",
+                "motion_blur_dir_rad",
+            ),
+        ] {
+            let bad = EXAMPLE.replace(from, to);
+            assert_ne!(bad, EXAMPLE, "{from}");
+            let e = Scene::from_toml_str(&bad, Path::new("x.toml"), &LoadOptions::default())
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(key), "{e}");
+        }
     }
 
     #[test]
