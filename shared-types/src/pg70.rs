@@ -1159,6 +1159,9 @@ mod tests {
     }
 
     proptest! {
+        // issue 13 §3: the codecs' property tests run at least 10 000 cases in scripts/test
+        #![proptest_config(ProptestConfig::with_cases(10_000))]
+
         #[test]
         fn commands_round_trip(c in arb_command(), id in any::<u8>()) {
             let bytes = c.to_frame(id).to_bytes();
