@@ -72,9 +72,9 @@ impl ServoProgram {
         m.intf.desired_cmd_sample_time = 0.002;
         m.intf.desired_msr_sample_time = 0.002;
         m.robot.power = 0x7f;
-        for j in 0..7 {
-            m.data.msr_jnt_pos[j] = THESIS_START_Q_RAD[j] as f32;
-            m.data.cmd_jnt_pos[j] = THESIS_START_Q_RAD[j] as f32;
+        for (j, q) in THESIS_START_Q_RAD.iter().enumerate() {
+            m.data.msr_jnt_pos[j] = *q as f32;
+            m.data.cmd_jnt_pos[j] = *q as f32;
         }
         let mut b = [0u8; MSR_SIZE];
         encode_msr(&m, &mut b);
@@ -389,8 +389,11 @@ pub fn ledger() -> Vec<(&'static str, Vec<u8>)> {
     ]
 }
 
+/// A target's seeds: (file name without the `seed-` prefix, bytes).
+pub type Seeds = Vec<(&'static str, Vec<u8>)>;
+
 /// Every target's seeds, by target name.
-pub fn all(repo: &Path) -> std::io::Result<Vec<(&'static str, Vec<(&'static str, Vec<u8>)>)>> {
+pub fn all(repo: &Path) -> std::io::Result<Vec<(&'static str, Seeds)>> {
     Ok(vec![
         ("servo_cycle", servo()),
         ("pg70_reader", pg70()),

@@ -105,9 +105,9 @@ impl Krc {
     /// The KRC executes the CMD when it is in command mode with the drives on.
     fn follow(&mut self, msr: &Msr, out: &[f32; JOINTS]) {
         if msr.intf.state == FRI_STATE_CMD && msr.robot.power != 0 && msr.robot.error == 0 {
-            for j in 0..JOINTS {
-                if out[j].is_finite() {
-                    self.q[j] = out[j] as f64;
+            for (q, o) in self.q.iter_mut().zip(out) {
+                if o.is_finite() {
+                    *q = *o as f64;
                 }
             }
         }

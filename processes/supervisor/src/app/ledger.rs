@@ -634,10 +634,10 @@ mod tests {
         };
         let r = Replay::from_bytes(line(u64::MAX - 1).as_bytes(), Path::new("l")).unwrap();
         assert_eq!(r.next_id, u64::MAX);
-        let e = Replay::from_bytes(line(u64::MAX).as_bytes(), Path::new("l"))
-            .err()
-            .expect("refused")
-            .to_string();
+        let Err(e) = Replay::from_bytes(line(u64::MAX).as_bytes(), Path::new("l")) else {
+            panic!("a placement id of u64::MAX was accepted");
+        };
+        let e = e.to_string();
         assert!(
             e.contains("line 1") && e.contains("no id for the next"),
             "{e}"
