@@ -330,7 +330,7 @@ fn arb_msr() -> impl Strategy<Value = Msr> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(512))]
+    #![proptest_config(ProptestConfig::with_cases(10_000))]
 
     #[test]
     fn msr_bytes_round_trip(bytes in prop::collection::vec(any::<u8>(), MSR_SIZE)) {
