@@ -544,6 +544,67 @@ mod tests {
     }
 
     #[test]
+    fn a_writer_killed_at_any_byte_leaves_the_state_after_its_last_whole_record() {
+        // A SIGKILL between any two records, or inside one: the journal cut at every byte
+        // replays to what the whole records before the cut say, and opens for the next record.
+        let p = temp("cut");
+        let mut states: Vec<(usize, Vec<u64>, Option<f64>)> = Vec::new();
+        let mut ends: Vec<u64> = Vec::new();
+        {
+            let mut l = Ledger::open(&p).unwrap();
+            let mut note = |l: &Ledger| {
+                ends.push(std::fs::metadata(&p).unwrap().len());
+                states.push((
+                    l.replay().records,
+                    l.entries().iter().map(|e| e.id).collect(),
+                    l.replay().in_hand.as_ref().map(|e| e.x_m),
+                ));
+            };
+            l.picking(0, [0.0, 0.1], 1.0).unwrap();
+            note(&l);
+            l.in_hand(entry(0.01)).unwrap();
+            note(&l);
+            let a = l.placed(entry(0.01)).unwrap();
+            note(&l);
+            l.picking(1, [0.1, 0.1], 4.0).unwrap();
+            note(&l);
+            l.in_hand(entry(0.12)).unwrap();
+            note(&l);
+            l.placed(entry(0.12)).unwrap();
+            note(&l);
+            l.removed(a, Removal::HandedOver).unwrap();
+            note(&l);
+        }
+        let whole = std::fs::read(&p).unwrap();
+        let cut = p.with_file_name("cut.jsonl");
+        for n in 0..=whole.len() as u64 {
+            std::fs::write(&cut, &whole[..n as usize]).unwrap();
+            let k = ends.iter().filter(|e| **e <= n).count();
+            let mut l = Ledger::open(&cut).unwrap_or_else(|e| panic!("cut at {n}: {e}"));
+            let got = (
+                l.replay().records,
+                l.entries().iter().map(|e| e.id).collect::<Vec<_>>(),
+                l.replay().in_hand.as_ref().map(|e| e.x_m),
+            );
+            let want = if k == 0 {
+                (0, Vec::new(), None)
+            } else {
+                states[k - 1].clone()
+            };
+            assert_eq!(got, want, "cut at byte {n}");
+            l.picking(9, [0.2, 0.2], 20.0).unwrap();
+            drop(l);
+            let again = Ledger::open(&cut).unwrap();
+            assert_eq!(
+                again.replay().records,
+                want.0 + 1,
+                "cut at byte {n}: appended cleanly"
+            );
+        }
+        let _ = std::fs::remove_dir_all(p.parent().unwrap());
+    }
+
+    #[test]
     fn a_torn_tail_is_cut_off_and_the_next_record_starts_clean() {
         let p = temp("torn");
         {
