@@ -803,7 +803,9 @@ impl Reply {
                 code: d[1],
             });
         }
-        if dlen == 3 && d[1] == b'O' && d[2] == b'K' {
+        // CMD_INFO is spontaneous, never a command the host sends, so never acknowledged:
+        // [CMD_INFO, 'O', 'K'] is the info code 0x4B4F, not an "OK".
+        if dlen == 3 && d[1] == b'O' && d[2] == b'K' && code != cmd::CMD_INFO {
             return Ok(Reply::Ok { command: code });
         }
         match code {
@@ -1158,6 +1160,14 @@ mod tests {
         ]
     }
 
+    #[test]
+    fn an_info_code_that_spells_ok_is_info() {
+        // found by the 10 000-case round trip: Info 0x4B4F is [CMD_INFO, 'O', 'K'] on the wire
+        let r = Reply::Info { code: 0x4B4F };
+        let f = Frame::decode(&r.to_frame(0).to_bytes()).unwrap();
+        assert_eq!(Reply::from_frame(&f).unwrap(), r);
+    }
+
     proptest! {
         // issue 13 §3: the codecs' property tests run at least 10 000 cases in scripts/test
         #![proptest_config(ProptestConfig::with_cases(10_000))]
@@ -1174,6 +1184,8 @@ mod tests {
         fn replies_round_trip(r in arb_reply(), id in any::<u8>()) {
             // "OK" with a command byte whose failure form would collide is still unambiguous.
             if let Reply::Ok { command } = r { prop_assume!(command != cmd::GET_STATE); }
+            // nobody sends CMD_INFO, so no "OK" answers it: those bytes are an info code
+            if let Reply::Ok { command } = r { prop_assume!(command != cmd::CMD_INFO); }
             let bytes = r.to_frame(id).to_bytes();
             let f = Frame::decode(&bytes).unwrap();
             prop_assert_eq!(Reply::from_frame(&f).unwrap(), r);

@@ -281,7 +281,10 @@ fn lifecycle_a_missing_camera_or_a_held_fri_port_exits_69() {
         &["--config", &c, "--prefix", &prefix, "--fri-port", &port],
     );
     assert_eq!(code, Some(69), "{err}");
-    assert!(err.contains(&format!("FRI UDP port {port}")), "{err}");
+    assert!(
+        err.contains("FRI UDP port") && err.contains(&format!(":{port} ")),
+        "{err}"
+    );
 }
 
 #[test]
