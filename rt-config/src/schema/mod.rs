@@ -28,9 +28,9 @@ pub use place::PlaceConfig;
 pub use realtime::{RealtimeConfig, RtPolicy};
 pub use servo::{ControlMode, DEFAULT_COLLISION_FORCE_N, ServoConfig, WrenchFrame};
 pub use sim::{
-    ClockMode, ContactsConfig, FaultConfig, FaultEvent, FaultKind, FaultKnob, FaultTrigger,
-    ForcedQuality, KrcSimConfig, MsrFieldName, QualityLevel, QualityModelConfig, SimConfig,
-    SphereObstacle,
+    ClockMode, ContactsConfig, CorruptMode, FaultConfig, FaultEvent, FaultKind, FaultKnob,
+    FaultTrigger, ForcedQuality, KrcSimConfig, MsrFieldName, QualityLevel, QualityModelConfig,
+    SimConfig, SphereObstacle,
 };
 pub use supervisor::SupervisorConfig;
 

@@ -352,6 +352,8 @@ pub struct FaultConfig {
     pub reorder: FaultKnob,
     /// MSR corrupted: truncated to a random length or with a flipped `datagramId` byte.
     pub corrupt: FaultKnob,
+    /// Which corruption a corrupted MSR gets.
+    pub corrupt_mode: CorruptMode,
     /// CMD lost on its way to the KRC (counts as a missed answer).
     pub drop_answer: FaultKnob,
     /// Cycle ranges `[from, to)` in which every answer is ignored (a frozen answer stream).
@@ -360,6 +362,24 @@ pub struct FaultConfig {
     pub force_quality: Vec<ForcedQuality>,
     /// Controller faults at chosen moments (`[[sim.faults.events]]`).
     pub events: Vec<FaultEvent>,
+    /// Armed by a signal: nothing is injected until `robot-sim run` receives SIGUSR1; from then
+    /// on `at_cycles`, `freeze_answers`, `force_quality` and `trigger = "cycle"` events count
+    /// KRC cycles from the cycle it arrived in (so a test can place a fault at a moment it only
+    /// recognises while the run goes on).
+    pub at_signal: bool,
+}
+
+/// What a corrupted MSR gets (`[sim.faults] corrupt_mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CorruptMode {
+    /// Either, at random.
+    #[default]
+    Either,
+    /// Truncated to a random length.
+    Size,
+    /// A flipped `datagramId` byte.
+    Id,
 }
 
 /// What a [`FaultEvent`] does.
@@ -462,6 +482,8 @@ impl Default for FaultConfig {
             freeze_answers: Vec::new(),
             force_quality: Vec::new(),
             events: Vec::new(),
+            corrupt_mode: CorruptMode::Either,
+            at_signal: false,
         }
     }
 }
@@ -560,6 +582,9 @@ pub struct ContactsConfig {
     pub hand_damping_n_s_per_m: f64,
     /// How long an intruding obstacle or hand stays, s of robot time.
     pub hold_s: f64,
+    /// The obstacle on the transfer and the hand wait for SIGUSR1 to `robot-sim run` (then
+    /// appear at the next moment their rule allows), so a test can choose the motion they meet.
+    pub at_signal: bool,
 }
 
 impl Default for ContactsConfig {
@@ -567,6 +592,7 @@ impl Default for ContactsConfig {
         Self {
             obstacle_on_transfer: false,
             hand_at_handover: false,
+            at_signal: false,
             obstacles: Vec::new(),
             transfer_speed_mps: 0.15,
             obstacle_radius_m: 0.05,

@@ -195,6 +195,8 @@ pub struct Intruder {
     peak_force_n: f64,
     first_contact_s: Option<f64>,
     peak_at_s: Option<f64>,
+    /// Appears only after SIGUSR1 (`[sim.contacts] at_signal`).
+    after_signal: bool,
 }
 
 impl Intruder {
@@ -227,7 +229,14 @@ impl Intruder {
             peak_force_n: 0.0,
             first_contact_s: None,
             peak_at_s: None,
+            after_signal: false,
         }
+    }
+
+    /// Waits for SIGUSR1 before it appears.
+    pub fn after_signal(mut self, yes: bool) -> Self {
+        self.after_signal = yes;
+        self
     }
 
     /// The intruders `[sim.contacts]` asks for.
@@ -249,32 +258,38 @@ impl Intruder {
             })
             .collect();
         if c.obstacle_on_transfer {
-            v.push(Intruder::new(
-                "obstacle_on_transfer",
-                Appears::OnTransfer {
-                    min_speed_mps: c.transfer_speed_mps,
-                },
-                c.obstacle_radius_m,
-                c.obstacle_ahead_m,
-                c.obstacle_stiffness_n_per_m,
-                c.obstacle_damping_n_s_per_m,
-                c.hold_s,
-            ));
+            v.push(
+                Intruder::new(
+                    "obstacle_on_transfer",
+                    Appears::OnTransfer {
+                        min_speed_mps: c.transfer_speed_mps,
+                    },
+                    c.obstacle_radius_m,
+                    c.obstacle_ahead_m,
+                    c.obstacle_stiffness_n_per_m,
+                    c.obstacle_damping_n_s_per_m,
+                    c.hold_s,
+                )
+                .after_signal(c.at_signal),
+            );
         }
         if c.hand_at_handover {
-            v.push(Intruder::new(
-                "hand_at_handover",
-                Appears::AtHandover {
-                    handover_m: cfg.cell.t_base_handover.isometry().translation.vector,
-                    reach_m: c.hand_reach_m,
-                    min_speed_mps: c.approach_speed_mps,
-                },
-                c.hand_radius_m,
-                c.hand_ahead_m,
-                c.hand_stiffness_n_per_m,
-                c.hand_damping_n_s_per_m,
-                c.hold_s,
-            ));
+            v.push(
+                Intruder::new(
+                    "hand_at_handover",
+                    Appears::AtHandover {
+                        handover_m: cfg.cell.t_base_handover.isometry().translation.vector,
+                        reach_m: c.hand_reach_m,
+                        min_speed_mps: c.approach_speed_mps,
+                    },
+                    c.hand_radius_m,
+                    c.hand_ahead_m,
+                    c.hand_stiffness_n_per_m,
+                    c.hand_damping_n_s_per_m,
+                    c.hold_s,
+                )
+                .after_signal(c.at_signal),
+            );
         }
         v
     }
@@ -290,7 +305,8 @@ impl Intruder {
     }
 
     fn maybe_appear(&mut self, s: &ContactState<'_>) {
-        if self.center.is_some() || self.gone {
+        if self.center.is_some() || self.gone || (self.after_signal && !super::arming_signal_seen())
+        {
             return;
         }
         let tcp = s.t_base_tool.translation.vector;

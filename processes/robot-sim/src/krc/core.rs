@@ -235,6 +235,16 @@ impl Krc {
         &mut self.faults
     }
 
+    /// Arms the `[sim.faults] at_signal` faults at the current cycle (its MSR is the first one
+    /// they act on; an event's effects on the MSR, which was built before the signal was seen,
+    /// begin with `at = 1`).
+    pub fn arm_faults(&mut self) {
+        if self.faults.armed_at().is_none() {
+            self.faults.arm(self.cycle);
+            self.event("faults_armed", json!({}));
+        }
+    }
+
     /// The fault events acting in the current cycle.
     pub fn effects(&self) -> EventEffects {
         self.effects

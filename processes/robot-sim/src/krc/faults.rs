@@ -5,7 +5,9 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rt_config::{FaultConfig, FaultKind, FaultKnob, FaultTrigger, MsrFieldName, QualityLevel};
+use rt_config::{
+    CorruptMode, FaultConfig, FaultKind, FaultKnob, FaultTrigger, MsrFieldName, QualityLevel,
+};
 
 /// What the fault events do in one cycle (the MSR of that cycle and the controller's state).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -59,6 +61,8 @@ pub struct FaultInjector {
     cfg: FaultConfig,
     rng: ChaCha8Rng,
     active: bool,
+    /// The cycle the arming signal arrived in (`at_signal`).
+    armed_at: Option<u64>,
 }
 
 fn hit(k: &FaultKnob, cycle: u64, rng: &mut ChaCha8Rng) -> bool {
@@ -87,7 +91,30 @@ impl FaultInjector {
             cfg: cfg.clone(),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ sim_seed.rotate_left(32) ^ 0x4b52_4332),
             active,
+            armed_at: None,
         }
+    }
+
+    /// Arms the faults (`at_signal`: robot-sim received SIGUSR1) at KRC cycle `cycle`; only the
+    /// first call counts.
+    pub fn arm(&mut self, cycle: u64) {
+        if self.armed_at.is_none() {
+            self.armed_at = Some(cycle);
+        }
+    }
+
+    /// The cycle the faults were armed in, when `at_signal`.
+    pub fn armed_at(&self) -> Option<u64> {
+        self.armed_at
+    }
+
+    /// `cycle` as the faults count it: since the arming signal with `at_signal` (`None` before
+    /// it), else itself.
+    fn rel(&self, cycle: u64) -> Option<u64> {
+        if !self.cfg.at_signal {
+            return Some(cycle);
+        }
+        self.armed_at.and_then(|a| cycle.checked_sub(a))
     }
 
     /// True when any knob is set.
@@ -105,6 +132,9 @@ impl FaultInjector {
         if !self.active {
             return MsrFate::default();
         }
+        let Some(cycle) = self.rel(cycle) else {
+            return MsrFate::default();
+        };
         let r = &mut self.rng;
         let c = &self.cfg;
         MsrFate {
@@ -121,6 +151,9 @@ impl FaultInjector {
         if !self.active {
             return false;
         }
+        let Some(cycle) = self.rel(cycle) else {
+            return false;
+        };
         let frozen = self
             .cfg
             .freeze_answers
@@ -131,6 +164,7 @@ impl FaultInjector {
 
     /// A forced quality for `cycle`.
     pub fn forced_quality(&self, cycle: u64) -> Option<QualityLevel> {
+        let cycle = self.rel(cycle)?;
         self.cfg
             .force_quality
             .iter()
@@ -150,9 +184,12 @@ impl FaultInjector {
     /// moved in command mode (the `moving` trigger counts from it).
     pub fn events_at(&self, cycle: u64, moving_since: Option<u64>) -> EventEffects {
         let mut fx = EventEffects::default();
+        if self.cfg.at_signal && self.armed_at.is_none() {
+            return fx;
+        }
         for e in &self.cfg.events {
             let start = match e.trigger {
-                FaultTrigger::Cycle => e.at,
+                FaultTrigger::Cycle => self.armed_at.unwrap_or(0) + e.at,
                 FaultTrigger::Moving => match moving_since {
                     Some(m) => m + e.at,
                     None => continue,
@@ -183,7 +220,12 @@ impl FaultInjector {
     /// Corrupts a datagram in place; returns the length to send (truncation or a flipped
     /// `datagramId` byte, so a receiver can detect it by size or id).
     pub fn corrupt(&mut self, buf: &mut [u8]) -> usize {
-        if self.rng.random::<bool>() {
+        let truncate = match self.cfg.corrupt_mode {
+            CorruptMode::Either => self.rng.random::<bool>(),
+            CorruptMode::Size => true,
+            CorruptMode::Id => false,
+        };
+        if truncate {
             self.rng.random_range(0..buf.len())
         } else {
             buf[7] ^= 0x5a;
@@ -263,6 +305,50 @@ mod tests {
         );
         assert!(!f.events_at(22, None).drives_off);
         assert!(f.events_at(30, None).foreign_port && !f.events_at(31, None).any());
+    }
+
+    #[test]
+    fn armed_by_signal_faults_count_from_the_arming_cycle() {
+        use rt_config::FaultEvent;
+        let mut cfg = FaultConfig {
+            at_signal: true,
+            corrupt_mode: CorruptMode::Size,
+            events: vec![FaultEvent {
+                fault: FaultKind::MonitorMode,
+                trigger: FaultTrigger::Cycle,
+                at: 2,
+                cycles: 1,
+                field: MsrFieldName::EstExtTcpFt,
+                seq_back: 1,
+            }],
+            ..FaultConfig::default()
+        };
+        cfg.drop.at_cycles = vec![1];
+        cfg.freeze_answers = vec![[0, 2]];
+        let mut f = FaultInjector::new(&cfg, 1);
+        for c in 0..500 {
+            assert!(
+                f.msr_fate(c).is_clean() && !f.answer_lost(c),
+                "unarmed at {c}"
+            );
+            assert!(!f.events_at(c, Some(0)).any());
+        }
+        f.arm(1000);
+        f.arm(2000);
+        assert_eq!(f.armed_at(), Some(1000));
+        assert!(!f.msr_fate(1).drop && !f.msr_fate(1000).drop && f.msr_fate(1001).drop);
+        assert!(f.answer_lost(1000) && f.answer_lost(1001) && !f.answer_lost(1002));
+        assert!(f.events_at(1002, None).monitor_mode && !f.events_at(2, None).any());
+        let mut b = [0u8; 916];
+        b[7] = 0x20;
+        for _ in 0..20 {
+            let mut x = b;
+            assert!(f.corrupt(&mut x) < 916 && x[7] == 0x20, "size only");
+        }
+        cfg.corrupt_mode = CorruptMode::Id;
+        let mut g = FaultInjector::new(&cfg, 1);
+        let mut x = b;
+        assert!(g.corrupt(&mut x) == 916 && x[7] != 0x20, "id only");
     }
 
     #[test]

@@ -117,9 +117,23 @@ pub struct RunArgs {
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
+/// SIGUSR1 arrived: arm the `[sim.faults] at_signal` faults.
+static ARM_FAULTS: AtomicBool = AtomicBool::new(false);
+/// SIGUSR1 arrived at some point (`[sim.contacts] at_signal`).
+static SIGNALLED: AtomicBool = AtomicBool::new(false);
+
+/// True once `robot-sim run` received SIGUSR1.
+pub fn arming_signal_seen() -> bool {
+    SIGNALLED.load(Ordering::SeqCst)
+}
 
 extern "C" fn on_signal(_sig: libc::c_int) {
     STOP.store(true, Ordering::SeqCst);
+}
+
+extern "C" fn on_arm_signal(_sig: libc::c_int) {
+    ARM_FAULTS.store(true, Ordering::SeqCst);
+    SIGNALLED.store(true, Ordering::SeqCst);
 }
 
 fn install_signal_handlers() {
@@ -128,6 +142,10 @@ fn install_signal_handlers() {
     unsafe {
         libc::signal(libc::SIGTERM, h);
         libc::signal(libc::SIGINT, h);
+        libc::signal(
+            libc::SIGUSR1,
+            on_arm_signal as extern "C" fn(libc::c_int) as libc::sighandler_t,
+        );
     }
 }
 
@@ -398,6 +416,9 @@ fn send_msr(
     let mut buf = [0u8; MSR_SIZE];
     krc.build_msr(&mut buf);
     let cycle = krc.cycle();
+    if ARM_FAULTS.swap(false, Ordering::SeqCst) {
+        krc.arm_faults();
+    }
     let fate = krc.faults().msr_fate(cycle);
     let mut len = MSR_SIZE;
     let mut reachable = true;
