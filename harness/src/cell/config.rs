@@ -92,6 +92,17 @@ pub fn write_cell_config(
     out: &Path,
     camera_source_sim: bool,
 ) -> Result<CellConfig, CellConfigError> {
+    write_cell_config_with(src, out, camera_source_sim, &[])
+}
+
+/// [`write_cell_config`], then `edits` (dotted key, value) on top, e.g. the fault matrix's
+/// `sim.faults.*` for one cell; the result must still load.
+pub fn write_cell_config_with(
+    src: &Path,
+    out: &Path,
+    camera_source_sim: bool,
+    edits: &[(String, toml::Value)],
+) -> Result<CellConfig, CellConfigError> {
     let original = rt_config::Config::load(src)?;
     let text = std::fs::read_to_string(src).map_err(|source| CellConfigError::Io {
         action: "read",
@@ -145,6 +156,9 @@ pub fn write_cell_config(
     )?;
     if camera_source_sim {
         set("camera.source", toml::Value::String("sim".into()))?;
+    }
+    for (k, v) in edits {
+        set(k, v.clone())?;
     }
     let path = out.join(CELL_CONFIG);
     let written = toml::to_string(&doc).map_err(|e| CellConfigError::Toml {

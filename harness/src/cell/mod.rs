@@ -36,7 +36,7 @@ pub mod cli;
 pub mod config;
 pub mod unit;
 
-use config::{CellConfig, CellConfigError, write_cell_config};
+use config::{CellConfig, CellConfigError, write_cell_config_with};
 use iceoryx2::prelude::*;
 use shared_types::frame::open_camera_frame;
 use shared_types::grasp::open_planner_grasp;
@@ -152,6 +152,8 @@ pub struct SimCellOptions {
     pub stop_grace: Duration,
     /// Harness-only arguments appended to a process's command line.
     pub extra_args: Vec<(CellProcess, Vec<String>)>,
+    /// Values set in `cell.toml` on top of the given configuration (dotted key, value).
+    pub config_edits: Vec<(String, toml::Value)>,
 }
 
 impl SimCellOptions {
@@ -168,6 +170,7 @@ impl SimCellOptions {
             ready_timeout: Duration::from_secs(60),
             stop_grace: Duration::from_secs(3),
             extra_args: Vec::new(),
+            config_edits: Vec::new(),
         }
     }
     /// Sets robot-sim's scenario.
@@ -203,6 +206,11 @@ impl SimCellOptions {
     /// Sets the stop grace period.
     pub fn stop_grace(mut self, t: Duration) -> Self {
         self.stop_grace = t;
+        self
+    }
+    /// Sets a dotted key of `cell.toml` (on top of the given configuration).
+    pub fn config_edit(mut self, key: impl Into<String>, value: toml::Value) -> Self {
+        self.config_edits.push((key.into(), value));
         self
     }
     /// Appends harness-only arguments to `p`'s command line.
@@ -333,7 +341,8 @@ impl SimCell {
         let mut grabber = parse(unit::shipped::CAMERA_GRABBER)?;
         let planner = parse(unit::shipped::PLANNER)?;
         let source_in_config = !grabber.replace_value("--source", "sim");
-        let cell = write_cell_config(&opts.config, &out, source_in_config)?;
+        let cell =
+            write_cell_config_with(&opts.config, &out, source_in_config, &opts.config_edits)?;
         // A new simulated cell has an empty tray: so has its supervisor's ledger.
         let ledger = out.join(config::LEDGER);
         if ledger.exists() {
