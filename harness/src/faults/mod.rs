@@ -28,6 +28,7 @@
 
 pub mod measure;
 pub mod policy;
+pub mod special;
 
 use anyhow::{Context, Result, anyhow};
 use clap::{Args, ValueEnum};
@@ -202,15 +203,83 @@ impl CellSpec {
     }
 }
 
+/// A cell of the matrix: a process fault or a special cell.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum AnyCell {
+    /// fault × target × phase.
+    Process(CellSpec),
+    /// FRI, collision, flood, stale loan, camera (issue 13 §2, "Plus cells ...").
+    Special(special::Special),
+}
+
+impl AnyCell {
+    /// `fault/target/phase`.
+    pub fn name(&self) -> String {
+        match self {
+            Self::Process(c) => c.name(),
+            Self::Special(c) => c.name(),
+        }
+    }
+
+    fn fault(&self) -> String {
+        match self {
+            Self::Process(c) => snake(c.fault),
+            Self::Special(c) => c.fault().into(),
+        }
+    }
+
+    fn target(&self) -> String {
+        match self {
+            Self::Process(c) => snake(c.target),
+            Self::Special(c) => c.target(),
+        }
+    }
+
+    fn phase(&self) -> String {
+        match self {
+            Self::Process(c) => snake(c.phase),
+            Self::Special(c) => c.phase().into(),
+        }
+    }
+
+    /// The robot-sim clock the cell needs.
+    pub fn clock(&self) -> Clock {
+        match self {
+            Self::Process(c) => c.clock(),
+            Self::Special(c) => c.clock(),
+        }
+    }
+
+    fn expected(&self) -> String {
+        match self {
+            Self::Process(c) => c.expected(),
+            Self::Special(c) => c.expected(),
+        }
+    }
+
+    fn dir(&self, out: &Path) -> PathBuf {
+        out.join("cells").join(self.name().replace('/', "-"))
+    }
+
+    fn run(&self, a: &MatrixArgs, out: &Path, baseline_missed: u64) -> Result<CellReport> {
+        match self {
+            Self::Process(c) => run_cell(a, out, *c, baseline_missed),
+            Self::Special(c) => special::run(a, out, *c, baseline_missed),
+        }
+    }
+}
+
 /// What one cell observed (the `fault-matrix.json` contract).
 #[derive(Debug, Clone, Serialize)]
 pub struct CellReport {
-    /// The fault.
-    pub fault: Fault,
-    /// Its target.
-    pub target: Target,
+    /// The cell's name (`fault/target/phase`, what `--only` matches).
+    pub name: String,
+    /// The fault (a process fault, or `fri`, `collision`, `flood`, `stale_loan`, `camera`).
+    pub fault: String,
+    /// Its target (a process, or what the special cell injects).
+    pub target: String,
     /// When.
-    pub phase: Phase,
+    pub phase: String,
     /// `lockstep` or `realtime`.
     pub clock: String,
     /// What should happen.
@@ -291,8 +360,10 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
         .with_context(|| format!("unable to create {}", a.out.display()))?;
     let out = std::path::absolute(&a.out)?;
     let wall0 = Instant::now();
-    let cells: Vec<CellSpec> = CellSpec::all()
+    let cells: Vec<AnyCell> = CellSpec::all()
         .into_iter()
+        .map(AnyCell::Process)
+        .chain(special::Special::all().into_iter().map(AnyCell::Special))
         .filter(|c| a.only.is_empty() || a.only.iter().any(|o| c.name().contains(o.as_str())))
         .collect();
     if cells.is_empty() {
@@ -337,10 +408,11 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
                         base_ls
                     };
                     let t0 = Instant::now();
-                    let r = run_cell(a, &out, spec, base).unwrap_or_else(|e| CellReport {
-                        fault: spec.fault,
-                        target: spec.target,
-                        phase: spec.phase,
+                    let r = spec.run(a, &out, base).unwrap_or_else(|e| CellReport {
+                        name: spec.name(),
+                        fault: spec.fault(),
+                        target: spec.target(),
+                        phase: spec.phase(),
                         clock: spec.clock().as_arg().into(),
                         expected: spec.expected(),
                         observed: format!("the cell could not run: {e:#}"),
@@ -356,7 +428,7 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
                         ledger_after: 0,
                         objects_lost: 0,
                         wall_s: t0.elapsed().as_secs_f64(),
-                        dir: cell_dir(&out, spec).display().to_string(),
+                        dir: spec.dir(&out).display().to_string(),
                     });
                     eprintln!(
                         "fault-matrix: {:<40} {} ({:.0} s) {}",
@@ -384,7 +456,8 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
                 c.stop_distance_m
                     .zip(c.stop_bound_m)
                     .is_some_and(|(d, b)| d > b)
-                    || c.peak_decel_ratio.is_some_and(|r| r > 1.0 + 1e-6)
+                    || (c.fault != "collision"
+                        && c.peak_decel_ratio.is_some_and(|r| r > 1.0 + 1e-6))
             })
             .count(),
         objects_lost: cells.iter().map(|c| c.objects_lost).sum(),
@@ -418,7 +491,20 @@ struct Operator {
     /// the window in wall time.
     recent_speeds: std::collections::VecDeque<(u64, f64)>,
     next_id: u64,
+    /// Every change of the servo's stop cause to a non-zero one: (robot time ns, cause).
+    stops: Vec<(u64, u32)>,
+    /// The servo faults seen in any state (OR).
+    faults_seen: u32,
+    /// How often the supervisor entered `faulted`.
+    faulted_entries: usize,
+    /// Robot time since which the measured joints have been still (`None`: moving).
+    still_since_ns: Option<u64>,
 }
+
+/// Measured joint speed below which the operator sees the arm at rest, rad/s.
+const OPERATOR_REST_RADPS: f64 = 0.01;
+/// How long it must stay so before the operator acks, ns of robot time.
+const OPERATOR_REST_NS: u64 = 100_000_000;
 
 /// Time between the kills of a crash loop.
 const CRASH_LOOP_INTERVAL: Duration = Duration::from_millis(1900);
@@ -456,14 +542,43 @@ impl Operator {
             state_wall: Instant::now(),
             recent_speeds: std::collections::VecDeque::new(),
             next_id: 1,
+            stops: Vec::new(),
+            faults_seen: 0,
+            faulted_entries: 0,
+            still_since_ns: None,
         })
     }
 
     fn drain(&mut self) {
         while let Ok(Some(s)) = self.status.receive() {
+            let was_faulted = self.state_name() == "faulted";
             self.last_status = Some(*s.payload());
+            if !was_faulted && self.state_name() == "faulted" {
+                self.faulted_entries += 1;
+            }
         }
         while let Ok(Some(s)) = self.states.receive() {
+            let p = s.payload();
+            self.faults_seen |= p.faults;
+            let prev = self.last_state.map_or(0, |l| l.stop_cause);
+            if p.stop_cause != 0 && p.stop_cause != prev {
+                self.stops.push((p.robot_time_ns, p.stop_cause));
+            }
+            if let Some(l) = self.last_state
+                && p.robot_time_ns > l.robot_time_ns
+            {
+                let dt = (p.robot_time_ns - l.robot_time_ns) as f64 * 1e-9;
+                let still = p
+                    .q_msr_rad
+                    .iter()
+                    .zip(&l.q_msr_rad)
+                    .all(|(a, b)| (a - b).abs() / dt < OPERATOR_REST_RADPS);
+                self.still_since_ns = match (still, self.still_since_ns) {
+                    (true, Some(t)) => Some(t),
+                    (true, None) => Some(p.robot_time_ns),
+                    (false, _) => None,
+                };
+            }
             let now = Instant::now();
             self.last_state = Some(*s.payload());
             self.state_wall = now;
@@ -789,48 +904,11 @@ fn run_cell(
         }
     }
     // The operator: after a fault, ack and start once the arm is at rest and the servo commands.
-    let mut acks = 0;
-    let finished = loop {
-        op.drain();
-        let name = op.state_name();
-        if matches!(name, "done" | "wait_cleared") {
-            break true;
-        }
-        if Instant::now() > deadline {
-            notes.push(format!("timed out in {name}"));
-            break false;
-        }
+    let finished = operate(&mut op, deadline, &mut notes, |_| {
         let supervisor_up = spec.target != Target::Supervisor || (alive && sup.child.running());
         let servo_up = spec.target != Target::FriServo || alive;
-        if !(supervisor_up && servo_up) {
-            // Given up: wait for the arm to come to rest, then end the cell.
-            std::thread::sleep(Duration::from_secs(3));
-            break false;
-        }
-        if name == "faulted" && acks < 3 {
-            let commanding = op.until(Duration::from_secs(30), |o| {
-                o.last_state
-                    .is_some_and(|s| s.servo_mode == servo_mode::COMMAND && !s.is_moving())
-            });
-            if commanding {
-                let acked = op
-                    .command(OperatorCommandKind::Ack)
-                    .is_some_and(|r| r.accepted != 0);
-                let started = op
-                    .command(OperatorCommandKind::Start)
-                    .is_some_and(|r| r.accepted != 0);
-                notes.push(format!(
-                    "faulted ({}): ack {}, start {}",
-                    op.last_status
-                        .map_or_else(String::new, |s| s.last_error_text()),
-                    if acked { "ok" } else { "refused" },
-                    if started { "ok" } else { "refused" }
-                ));
-                acks += 1;
-            }
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    };
+        supervisor_up && servo_up
+    });
     let last = op.last_status;
     sup.child.stop();
     drop(op);
@@ -844,9 +922,10 @@ fn run_cell(
     let replay = supervisor::app::ledger::Replay::read(&ledger_path)?;
     let lost = measure::ledger_mismatches(&replay, &truth, 0.03);
     let mut report = CellReport {
-        fault: spec.fault,
-        target: spec.target,
-        phase: spec.phase,
+        name: spec.name(),
+        fault: snake(spec.fault),
+        target: snake(spec.target),
+        phase: snake(spec.phase),
         clock: clock.as_arg().into(),
         expected: spec.expected(),
         observed: String::new(),
@@ -937,6 +1016,79 @@ fn run_cell(
     Ok(report)
 }
 
+/// The operator after a fault: acks and starts (at most 3 times) whenever the supervisor is
+/// `faulted`, once the arm is at rest and the servo commands again; true when the run ended
+/// (`done`, `wait_cleared`), false at the deadline or once `up` says the processes the run
+/// needs are gone for good (after a 3 s wait for the arm to come to rest).
+fn operate(
+    op: &mut Operator,
+    deadline: Instant,
+    notes: &mut Vec<String>,
+    mut up: impl FnMut(&Operator) -> bool,
+) -> bool {
+    operate_after(op, deadline, notes, Duration::ZERO, &mut up)
+}
+
+/// [`operate`], waiting `pause` (wall time) after the arm came to rest before each ack: a
+/// person in the arm's way steps back first.
+fn operate_after(
+    op: &mut Operator,
+    deadline: Instant,
+    notes: &mut Vec<String>,
+    pause: Duration,
+    up: &mut dyn FnMut(&Operator) -> bool,
+) -> bool {
+    let mut acks = 0;
+    loop {
+        op.drain();
+        let name = op.state_name();
+        if matches!(name, "done" | "wait_cleared") {
+            return true;
+        }
+        if Instant::now() > deadline {
+            notes.push(format!("timed out in {name}"));
+            return false;
+        }
+        if !up(op) {
+            std::thread::sleep(Duration::from_secs(3));
+            return false;
+        }
+        if name == "faulted" && acks < 3 {
+            // At rest by the measured joints, not only the servo's word: a KRC that braked on its
+            // own (monitor mode, drives off) settles for a while after the servo's motion ended.
+            let commanding = op.until(Duration::from_secs(30), |o| {
+                o.last_state.is_some_and(|s| {
+                    s.servo_mode == servo_mode::COMMAND
+                        && !s.is_moving()
+                        && o.still_since_ns
+                            .is_some_and(|t| s.robot_time_ns.saturating_sub(t) >= OPERATOR_REST_NS)
+                })
+            });
+            if commanding {
+                if !pause.is_zero() {
+                    std::thread::sleep(pause);
+                    op.drain();
+                }
+                let acked = op
+                    .command(OperatorCommandKind::Ack)
+                    .is_some_and(|r| r.accepted != 0);
+                let started = op
+                    .command(OperatorCommandKind::Start)
+                    .is_some_and(|r| r.accepted != 0);
+                notes.push(format!(
+                    "faulted ({}): ack {}, start {}",
+                    op.last_status
+                        .map_or_else(String::new, |s| s.last_error_text()),
+                    if acked { "ok" } else { "refused" },
+                    if started { "ok" } else { "refused" }
+                ));
+                acks += 1;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
 fn markdown(r: &MatrixReport) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# Fault matrix\n");
@@ -960,9 +1112,9 @@ fn markdown(r: &MatrixReport) -> String {
         let _ = writeln!(
             s,
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} → {} | {} | {} |",
-            snake(c.fault),
-            snake(c.target),
-            snake(c.phase),
+            c.fault,
+            c.target,
+            c.phase,
             c.clock,
             if c.survived { "yes" } else { "**no**" },
             mm(c.stop_distance_m),
