@@ -1,17 +1,19 @@
 //! `tidyarm-sim fault-matrix` on one cell per target and fault kind (the whole matrix is
 //! `scripts/fault-matrix`): a killed servo while the arm cruises, a killed supervisor holding an
-//! object, a frozen planner, a camera grabber in a crash loop. Each cell must end its run, stop
+//! object, a frozen planner, a camera grabber in a crash loop, and one special cell (NaN in the
+//! KRC's external force at a steady transfer: a BAD_MSR stop). Each cell must end its run, stop
 //! the arm within the bound the cell's speed at the fault allows (judged on robot-sim's true
 //! trajectory), and lose no object (the ledger against robot-sim's tray).
 
 use std::process::Command;
 use tidyarm_tests::{bin, config_path, repo_root, temp_path, unique_prefix};
 
-const CELLS: [&str; 4] = [
+const CELLS: [&str; 5] = [
     "sigkill/fri_servo/free_transfer",
     "sigkill/supervisor/holding",
     "sigstop/planner/idle",
     "crash_loop/camera_grabber/free_transfer",
+    "fri/nan/free_transfer",
 ];
 
 #[test]
@@ -56,7 +58,7 @@ fn one_cell_per_target_and_fault_kind_survives() {
             assert!(d <= bound, "{name}: stopped after {d} m, bound {bound} m");
             assert!(c["peak_decel_ratio"].as_f64().unwrap() <= 1.05, "{name}");
         }
-        if c["fault"] == "sigkill" {
+        if c["fault"] == "sigkill" || c["fault"] == "fri" {
             assert!(
                 c["stop_distance_m"].is_number(),
                 "{name}: a kill while moving is measured"

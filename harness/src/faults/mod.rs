@@ -25,6 +25,9 @@
 //! SIGSTOP cells and every cell that measures missed answers run on the realtime clock (a
 //! stopped lockstep participant freezes robot time, so nothing would be tested); the servo's
 //! SIGKILL and crash-loop cells run in lockstep.
+//!
+//! Beside these 60, the special cells of [`special`]: FRI faults mid-motion, collisions, a rogue
+//! client flooding `robot/motion`, stale iceoryx2 resources after a kill, a camera that is gone.
 
 pub mod measure;
 pub mod policy;
