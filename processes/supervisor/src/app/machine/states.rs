@@ -15,6 +15,13 @@ impl Machine {
         (0..JOINTS).all(|j| (q[j] - self.task.start_q[j]).abs() < AT_START_RAD)
     }
 
+    /// Whether the TCP is within the lift-off height of the table or the tray floor.
+    fn near_surface(&self, tcp: &nalgebra::Isometry3<f64>) -> bool {
+        let g = &self.task.geo;
+        let surface = g.table.translation.z.max(g.tray.translation.z);
+        tcp.translation.z < surface + g.lift_off_m()
+    }
+
     fn tcp_now(&self, io: &Io<'_>) -> nalgebra::Isometry3<f64> {
         self.task.tcp(&self.joints(io))
     }
@@ -439,13 +446,17 @@ impl Machine {
                     };
                 }
                 let from = self.tcp_now(io);
+                // A motion stopped short of its contact (a servo abort in a descent) leaves the
+                // fingers within the clearance of the surface without a contact: the way out
+                // may start there, like a lift-off.
+                let lift_off = self.in_contact || self.near_surface(&from);
                 let goal = match self.recover_move {
                     RecoverMove::ToStart => {
                         if self.at_start(io) {
                             self.in_contact = false;
                             return Entry::Go(self.recover_then);
                         }
-                        self.task.to_start(&from, self.tallest_m, self.in_contact)
+                        self.task.to_start(&from, self.tallest_m, lift_off)
                     }
                     RecoverMove::Up => {
                         let up = self.task.travel_z(self.tallest_m);
@@ -453,7 +464,7 @@ impl Machine {
                             self.in_contact = false;
                             return Entry::Go(self.recover_then);
                         }
-                        self.task.up(&from, self.tallest_m, self.in_contact)
+                        self.task.up(&from, self.tallest_m, lift_off)
                     }
                     RecoverMove::BackOff => {
                         let opening = self.unpack.as_ref().map_or(self.task.opening_max_m, |u| {

@@ -77,6 +77,8 @@ struct World {
     acks: usize,
     reject_next: bool,
     abort_at_s: Option<f64>,
+    /// The servo aborts the motion once the TCP is below this height (base z).
+    abort_below_z: Option<f64>,
     expire_at_s: Option<f64>,
     /// Extra contact: base xy, radius, top z.
     obstacle: Option<([f64; 2], f64, f64)>,
@@ -151,6 +153,7 @@ impl World {
             acks: 0,
             reject_next: false,
             abort_at_s: None,
+            abort_below_z: None,
             expire_at_s: None,
             obstacle: None,
             surface_drop_m: 0.0,
@@ -292,8 +295,11 @@ impl World {
                 tcp_pos_m: [tcp.x, tcp.y, tcp.z],
                 force_n: 15.0,
             };
-        } else if self.abort_at_s.is_some_and(|a| t >= a) {
+        } else if self.abort_at_s.is_some_and(|a| t >= a)
+            || self.abort_below_z.is_some_and(|z| tcp.z < z)
+        {
             self.abort_at_s = None;
+            self.abort_below_z = None;
             self.traj = None;
             self.state.result = motion_result::ABORTED;
             self.state.qd_cmd_radps = [0.0; 7];
@@ -1234,6 +1240,23 @@ fn a_servo_abort_faults_and_after_ack_and_start_the_held_object_is_placed() {
     r.cmd(K::Start).unwrap();
     assert_eq!(r.settle(200.0), StateKind::Done);
     assert_eq!(r.m.counts().placed, 1);
+    assert_eq!(r.m.counts().handed_over, 1);
+}
+
+#[test]
+fn a_servo_abort_just_above_the_tray_floor_recovers_upwards_after_ack_and_start() {
+    // The descent stopped short of its contact, the fingers 2 mm above the floor: the way up
+    // starts inside the surface clearance, as a lift-off does.
+    let mut r = Rig::new("abort-low", vec![block(0.0, 0.0)]);
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::UnpackDescent, 200.0));
+    let floor = r.w.borrow().tray.translation.z;
+    r.w.borrow_mut().abort_below_z = Some(floor + 0.003);
+    assert_eq!(r.settle(30.0), StateKind::Faulted);
+    assert!(matches!(r.m.fault(), Some(FaultReason::Servo(_))));
+    r.cmd(K::Ack).unwrap();
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(200.0), StateKind::Done);
     assert_eq!(r.m.counts().handed_over, 1);
 }
 
