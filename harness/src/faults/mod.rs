@@ -1042,11 +1042,24 @@ fn operate_after(
     up: &mut dyn FnMut(&Operator) -> bool,
 ) -> bool {
     let mut acks = 0;
+    let mut started_idle = false;
     loop {
         op.drain();
         let name = op.state_name();
         if matches!(name, "done" | "wait_cleared") {
             return true;
+        }
+        if name == "idle" && !started_idle {
+            // A supervisor restarted with nothing in the ledger's intents comes up idle: the
+            // operator starts the run again (a run never returns to idle by itself).
+            let started = op
+                .command(OperatorCommandKind::Start)
+                .is_some_and(|r| r.accepted != 0);
+            notes.push(format!(
+                "idle after the fault: start {}",
+                if started { "ok" } else { "refused" }
+            ));
+            started_idle = true;
         }
         if Instant::now() > deadline {
             notes.push(format!("timed out in {name}"));
