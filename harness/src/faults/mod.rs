@@ -509,6 +509,19 @@ const OPERATOR_REST_RADPS: f64 = 0.01;
 /// How long it must stay so before the operator acks, ns of robot time.
 const OPERATOR_REST_NS: u64 = 100_000_000;
 
+/// The supervisor never came up idle.
+struct NotIdle;
+
+/// How the wait for a cell's phase ended ([`Operator::start_and_reach`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Reached {
+    Yes,
+    /// The run faulted before it got there.
+    FaultedFirst,
+    /// The deadline passed.
+    Never,
+}
+
 /// Time between the kills of a crash loop.
 const CRASH_LOOP_INTERVAL: Duration = Duration::from_millis(1900);
 
@@ -622,6 +635,39 @@ impl Operator {
 
     fn state_name(&self) -> &'static str {
         self.last_status.as_ref().map_or("", |s| s.state_name())
+    }
+
+    /// The supervisor's last error text (empty before its first status).
+    fn last_error(&self) -> String {
+        self.last_status
+            .as_ref()
+            .map_or_else(String::new, |s| s.last_error_text())
+    }
+
+    /// Waits (up to 60 s) for the supervisor to come up idle, starts the run and waits until
+    /// `deadline` for it to be in `state`, moving steadily above `speed` m/s (any speed when
+    /// negative). Returns whether it got there; a run that faults first stops the wait.
+    fn start_and_reach(
+        &mut self,
+        state: &str,
+        speed: f64,
+        deadline: Instant,
+    ) -> Result<Reached, NotIdle> {
+        if !self.until(Duration::from_secs(60), |o| o.state_name() == "idle") {
+            return Err(NotIdle);
+        }
+        self.command(OperatorCommandKind::Start);
+        let reached = self.until(deadline.saturating_duration_since(Instant::now()), |o| {
+            o.state_name() == "faulted"
+                || (o.state_name() == state && (speed < 0.0 || o.moving_steadily_above(speed)))
+        });
+        Ok(if !reached {
+            Reached::Never
+        } else if self.state_name() == "faulted" {
+            Reached::FaultedFirst
+        } else {
+            Reached::Yes
+        })
     }
 
     /// Sends a command; the answer, or `None` when nobody answered within 5 s.
@@ -822,35 +868,30 @@ fn run_cell(
     let mut sup = Supervised::start(&cell, &dir)?;
     let mut op = Operator::open(&cell)?;
     let deadline = wall0 + Duration::from_secs_f64(a.cell_timeout_s);
-    let left = || deadline.saturating_duration_since(Instant::now());
     let mut notes: Vec<String> = Vec::new();
-    if !op.until(Duration::from_secs(60), |o| o.state_name() == "idle") {
-        return Err(anyhow!(
-            "the supervisor did not come up idle; see {}",
-            dir.display()
-        ));
-    }
-    op.command(OperatorCommandKind::Start);
     let (state, speed) = spec.phase.marker();
-    let reached = op.until(left(), |o| {
-        o.state_name() == "faulted"
-            || (o.state_name() == state && (speed < 0.0 || o.moving_steadily_above(speed)))
-    });
-    if reached && op.state_name() == "faulted" {
-        return Err(anyhow!(
-            "the run faulted before the fault was injected ({}); see {}",
-            op.last_status
-                .as_ref()
-                .map_or_else(String::new, |s| s.last_error_text()),
-            dir.display()
-        ));
-    }
-    if !reached {
-        return Err(anyhow!(
-            "the run never reached {state} (last state {}); see {}",
-            op.state_name(),
-            dir.display()
-        ));
+    match op.start_and_reach(state, speed, deadline) {
+        Err(NotIdle) => {
+            return Err(anyhow!(
+                "the supervisor did not come up idle; see {}",
+                dir.display()
+            ));
+        }
+        Ok(Reached::FaultedFirst) => {
+            return Err(anyhow!(
+                "the run faulted before the fault was injected ({}); see {}",
+                op.last_error(),
+                dir.display()
+            ));
+        }
+        Ok(Reached::Never) => {
+            return Err(anyhow!(
+                "the run never reached {state} (last state {}); see {}",
+                op.state_name(),
+                dir.display()
+            ));
+        }
+        Ok(Reached::Yes) => {}
     }
     let ledger_path = cell.out_dir().join(crate::cell::config::LEDGER);
     let ledger_before = supervisor::app::ledger::Replay::read(&ledger_path)
@@ -1093,8 +1134,7 @@ fn operate_after(
                     .is_some_and(|r| r.accepted != 0);
                 notes.push(format!(
                     "faulted ({}): ack {}, start {}",
-                    op.last_status
-                        .map_or_else(String::new, |s| s.last_error_text()),
+                    op.last_error(),
                     if acked { "ok" } else { "refused" },
                     if started { "ok" } else { "refused" }
                 ));

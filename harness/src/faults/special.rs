@@ -27,11 +27,12 @@
 
 use anyhow::{Result, anyhow};
 use shared_types::state::stop_cause;
-use shared_types::supervisor::OperatorCommandKind;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use super::{CellReport, MatrixArgs, Operator, Supervised, Target, measure, missed_answers};
+use super::{
+    CellReport, MatrixArgs, NotIdle, Operator, Reached, Supervised, Target, measure, missed_answers,
+};
 use crate::cell::{CellProcess, Clock, SimCell, SimCellOptions};
 
 /// How long after the fault a stop counts as its consequence, ns of robot time.
@@ -398,32 +399,27 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
     let mut sup = Supervised::start(&cell, &dir)?;
     let mut op = Operator::open(&cell)?;
     let deadline = wall0 + Duration::from_secs_f64(a.cell_timeout_s);
-    let left = || deadline.saturating_duration_since(Instant::now());
     let mut notes: Vec<String> = Vec::new();
-    if !op.until(Duration::from_secs(60), |o| o.state_name() == "idle") {
-        return Err(anyhow!(
-            "the supervisor did not come up idle; see {}",
-            dir.display()
-        ));
-    }
-    op.command(OperatorCommandKind::Start);
     let ledger_path = cell.out_dir().join(crate::cell::config::LEDGER);
     let mut up = true;
     let (state, speed) = spec.marker();
-    let reached = op.until(left(), |o| {
-        o.state_name() == "faulted"
-            || (o.state_name() == state && (speed < 0.0 || o.moving_steadily_above(speed)))
-    });
-    if !reached || op.state_name() == "faulted" {
-        return Err(NotReached(format!(
-            "the run never reached {state} unfaulted (last state {}, {}); see {}",
-            op.state_name(),
-            op.last_status
-                .as_ref()
-                .map_or_else(String::new, |s| s.last_error_text()),
-            dir.display()
-        ))
-        .into());
+    match op.start_and_reach(state, speed, deadline) {
+        Err(NotIdle) => {
+            return Err(anyhow!(
+                "the supervisor did not come up idle; see {}",
+                dir.display()
+            ));
+        }
+        Ok(Reached::Never | Reached::FaultedFirst) => {
+            return Err(NotReached(format!(
+                "the run never reached {state} unfaulted (last state {}, {}); see {}",
+                op.state_name(),
+                op.last_error(),
+                dir.display()
+            ))
+            .into());
+        }
+        Ok(Reached::Yes) => {}
     }
     let ledger_before = supervisor::app::ledger::Replay::read(&ledger_path)
         .map(|r| r.records)
