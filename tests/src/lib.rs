@@ -89,6 +89,21 @@ pub fn bin(package: &str, name: &str) -> PathBuf {
     path
 }
 
+/// `tidyarm-sim`, with every process it starts for a cell with the supervisor attached built
+/// beside it (fri-servo, robot-sim, camera-grabber, planner, supervisor).
+pub fn harness_with_cell_binaries() -> PathBuf {
+    for p in [
+        "fri-servo",
+        "robot-sim",
+        "camera-grabber",
+        "planner",
+        "supervisor",
+    ] {
+        let _ = bin(p, p);
+    }
+    bin("tidyarm-harness", "tidyarm-sim")
+}
+
 /// A unique iceoryx2 prefix for one test.
 pub fn unique_prefix(test: &str) -> String {
     shared_types::ipc::IpcSetup::unique_for_test(test).prefix

@@ -5,20 +5,11 @@
 //! person; the report, the ledger journal and the pictures are written.
 
 use std::process::Command;
-use tidyarm_tests::{bin, config_path, repo_root, temp_path, unique_prefix};
+use tidyarm_tests::{config_path, harness_with_cell_binaries, repo_root, temp_path, unique_prefix};
 
 #[test]
 fn one_block_is_picked_packed_unpacked_and_handed_over() {
-    for (pkg, name) in [
-        ("fri-servo", "fri-servo"),
-        ("robot-sim", "robot-sim"),
-        ("camera-grabber", "camera-grabber"),
-        ("planner", "planner"),
-        ("supervisor", "supervisor"),
-    ] {
-        let _ = bin(pkg, name);
-    }
-    let exe = bin("tidyarm-harness", "tidyarm-sim");
+    let exe = harness_with_cell_binaries();
     let prefix = unique_prefix("cell_run");
     let out = temp_path(&format!("{prefix}run"));
     let o = Command::new(exe)

@@ -6,7 +6,7 @@
 //! trajectory), and lose no object (the ledger against robot-sim's tray).
 
 use std::process::Command;
-use tidyarm_tests::{bin, config_path, repo_root, temp_path, unique_prefix};
+use tidyarm_tests::{config_path, harness_with_cell_binaries, repo_root, temp_path, unique_prefix};
 
 const CELLS: [&str; 5] = [
     "sigkill/fri_servo/free_transfer",
@@ -18,16 +18,7 @@ const CELLS: [&str; 5] = [
 
 #[test]
 fn one_cell_per_target_and_fault_kind_survives() {
-    for (pkg, name) in [
-        ("fri-servo", "fri-servo"),
-        ("robot-sim", "robot-sim"),
-        ("camera-grabber", "camera-grabber"),
-        ("planner", "planner"),
-        ("supervisor", "supervisor"),
-    ] {
-        let _ = bin(pkg, name);
-    }
-    let exe = bin("tidyarm-harness", "tidyarm-sim");
+    let exe = harness_with_cell_binaries();
     let out = temp_path(&format!("{}matrix", unique_prefix("fm")));
     let o = Command::new(exe)
         .args(["fault-matrix", "--config"])
