@@ -390,10 +390,12 @@ fn a_dead_servo_drops_the_krc_to_monitor_and_a_restarted_one_takes_over() {
         &prefix("restart"),
     );
     let mut state = 0;
+    let mut last_time_s = 0.0;
     for _ in 0..300 {
         let (m, from) = servo.recv().expect("MSR");
         let m = m.unwrap();
         state = m.intf.state;
+        last_time_s = m.intf.timestamp;
         servo.answer(&m, from, None);
     }
     assert_eq!(state, FRI_STATE_CMD);
@@ -416,6 +418,12 @@ fn a_dead_servo_drops_the_krc_to_monitor_and_a_restarted_one_takes_over() {
         "the KRC fell back to monitor mode"
     );
     assert!(first.intf.stat.miss_counter >= 3);
+    // a lockstep KRC does not stop its clock for a dead servo: the time it waited passes
+    assert!(
+        first.intf.timestamp - last_time_s >= 1.0,
+        "robot time went on {:.3} s in 1.5 s without a servo",
+        first.intf.timestamp - last_time_s
+    );
     servo.answer(&first, from, None);
     let mut back = false;
     for _ in 0..300 {

@@ -275,6 +275,11 @@ impl Krc {
         self.strategy
     }
 
+    /// The true joint velocities, rad/s.
+    pub fn qd(&self) -> [f64; JOINTS] {
+        self.arm.qd
+    }
+
     /// Measured joints.
     pub fn q(&self) -> [f64; JOINTS] {
         self.arm.q

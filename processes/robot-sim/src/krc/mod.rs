@@ -649,6 +649,7 @@ fn lockstep_loop(krc: &mut Krc, sock: &KrcSocket, setup: &mut LoopSetup) -> Resu
         flags: HashMap::new(),
     };
     let timeout_ns = (setup.answer_timeout_s * 1e9) as u64;
+    let period_ns = (setup.period_s * 1e9).round() as u64;
     let mut out = Outbox::new();
     let mut buf = [0u8; 2048];
     loop {
@@ -681,9 +682,33 @@ fn lockstep_loop(krc: &mut Krc, sock: &KrcSocket, setup: &mut LoopSetup) -> Resu
                 drain(krc, sock, servo, send_rt, &mut buf);
             }
         }
+        let timed_out = reachable && !krc.answered() && monotonic_ns() >= start + timeout_ns;
         // stragglers already queued (duplicates) are read next cycle as late answers
         krc.end_cycle(deadline_rt);
         after_cycle(krc, setup);
+        if timed_out {
+            // The servo is gone, not slow. A real KRC does not wait for it: the cycles of the
+            // time waited pass unanswered (the quality falls, the controller brakes in monitor
+            // mode). Without them robot time would stand still around a servo restart and the
+            // new servo would take over an arm still moving at the old command's speed. Their
+            // MSRs are not sent: the real ones went to the dead servo while this loop waited,
+            // and a burst of them now would only reach a restarted servo as stale.
+            let waited = timeout_ns / period_ns.max(1);
+            eprintln!(
+                "robot-sim: no answer within {:.3} s at cycle {}: {} cycle(s) pass unanswered",
+                setup.answer_timeout_s,
+                krc.cycle(),
+                waited.saturating_sub(1)
+            );
+            for _ in 1..waited {
+                if STOP.load(Ordering::Relaxed) || krc.cycle() >= setup.max_cycles {
+                    break;
+                }
+                let deadline_rt = realtime_ns();
+                krc.end_cycle(deadline_rt);
+                after_cycle(krc, setup);
+            }
+        }
         if STOP.load(Ordering::Relaxed) || krc.closed() || krc.cycle() >= setup.max_cycles {
             break;
         }

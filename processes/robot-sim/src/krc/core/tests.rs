@@ -212,8 +212,21 @@ fn moving_arm_stops_smoothly_after_fallback() {
         run(&mut k, 1, |m, _| Some(s.answer(m, Some(t))));
     }
     // servo dies
-    let msrs = run(&mut k, 400, |_, _| None);
+    let mut msrs = Vec::new();
+    let mut peak_accel: f64 = 0.0;
+    let mut qd = k.qd()[0];
+    for _ in 0..400 {
+        msrs.extend(run(&mut k, 1, |_, _| None));
+        peak_accel = peak_accel.max((k.qd()[0] - qd).abs() / T);
+        qd = k.qd()[0];
+    }
     assert_eq!(k.state(), FRI_STATE_MON);
+    // the drives follow the brake ramp: the true arm decelerates within the joint's limit
+    assert!(
+        peak_accel <= QDD_MAX_RADPS2[0],
+        "true deceleration {peak_accel:.2} rad/s² over the limit {}",
+        QDD_MAX_RADPS2[0]
+    );
     // the KRL command brakes (no jump, no reversal) and ends still
     let cmds: Vec<f64> = msrs
         .iter()
