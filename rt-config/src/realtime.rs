@@ -274,7 +274,10 @@ pub fn set_current_thread_fifo(priority: i32) -> StepOutcome {
         StepOutcome::new(
             "sched_fifo",
             false,
-            format!("SCHED_FIFO {priority}: {}", os_err("", rc)),
+            format!(
+                "SCHED_FIFO {priority}: {}",
+                os_err("set the calling thread's policy", rc)
+            ),
         )
     }
 }
@@ -306,7 +309,7 @@ pub fn pin_current_thread(cpu: usize) -> StepOutcome {
         StepOutcome::new(
             "affinity",
             false,
-            format!("pin to cpu {cpu}: {}", os_err("", rc)),
+            format!("pin to cpu {cpu}: {}", os_err("pin the calling thread", rc)),
         )
     }
 }
