@@ -10,6 +10,7 @@ pub mod kinematics;
 pub mod motion;
 pub mod pg70;
 pub mod place;
+pub mod provenance;
 pub mod services;
 pub mod state;
 pub mod stop;

@@ -101,6 +101,20 @@ impl Config {
         }
     }
 
+    /// SHA-256 (hex) of the effective configuration: the configuration as loaded — defaults
+    /// filled in, comments and formatting gone — serialised as compact JSON with the keys in
+    /// schema order (`source` left out). Two files that configure the same are the same hash;
+    /// the file's bytes are not hashed.
+    pub fn effective_sha256(&self) -> String {
+        let json = serde_json::to_vec(self).expect("a configuration always serialises to JSON");
+        shared_types::provenance::sha256_hex(&json)
+    }
+
+    /// The provenance of a report made with this configuration, started when the process did.
+    pub fn provenance(&self) -> shared_types::provenance::Provenance {
+        shared_types::provenance::Provenance::of_process(Some(self.effective_sha256()))
+    }
+
     /// Every out-of-range value, with its dotted key.
     pub fn issues(&self) -> Vec<Issue> {
         let mut issues = Vec::new();
@@ -172,6 +186,28 @@ mod tests {
         assert_eq!(cfg.limits.tcp_speed_max_mps, 0.25);
         assert_eq!(cfg.cell.tray.size_m, [0.300, 0.188]);
         assert!(cfg.repo_root().join("Cargo.toml").exists());
+    }
+
+    #[test]
+    fn the_effective_hash_follows_the_values_not_the_formatting() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tidyarm.toml");
+        let text = std::fs::read_to_string(&path).unwrap();
+        let shipped = Config::from_toml_str(&text, &path).unwrap();
+        let reformatted =
+            Config::from_toml_str(&format!("# a comment\n\n{text}\n"), "other.toml").unwrap();
+        let h = shipped.effective_sha256();
+        assert_eq!(h.len(), 64);
+        assert_eq!(h, reformatted.effective_sha256());
+        // the defaults are part of the effective configuration: an empty file is the defaults
+        let empty = Config::from_toml_str("", "empty.toml").unwrap();
+        assert_eq!(
+            empty.effective_sha256(),
+            Config::default().effective_sha256()
+        );
+        let mut changed = shipped.clone();
+        changed.limits.tcp_speed_max_mps = 0.2;
+        assert_ne!(h, changed.effective_sha256());
+        assert_eq!(shipped.provenance().config_sha256, Some(h));
     }
 
     #[test]
