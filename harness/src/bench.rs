@@ -17,10 +17,11 @@ use shared_types::frame::{
     FRAME_POSE_VALID, FrameHeader, PixelFormat, frame_publisher, open_camera_frame,
 };
 use shared_types::grasp::*;
+use shared_types::provenance::{Provenance, stamp};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 /// Arguments of `tidyarm-sim bench-grasp`.
 #[derive(Debug, clap::Args)]
@@ -112,10 +113,15 @@ struct Scene {
     frames: Vec<(opencv::core::Mat, opencv::core::Mat, Vec<u8>)>,
 }
 
-/// Runs the benchmark; prints the JSON summary.
+/// `"schema"` of bench.json.
+pub const SCHEMA: &str = "tidyarm.bench-grasp/1";
+
+/// Runs the benchmark; writes bench.json and bench.md and prints the JSON summary.
 pub fn run(a: &BenchArgs) -> Result<()> {
+    let started = SystemTime::now();
     opencv::core::set_num_threads(1)?;
     let cfg = rt_config::Config::load(&a.config)?;
+    let provenance = Provenance::new(started, Some(cfg.effective_sha256()));
     let params = Params::from_config(&cfg);
     let q = cfg.cell.start_q_rad;
     let cam_true = render::camera_pose_from_joints(&cfg, &q);
@@ -313,7 +319,7 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         }
         agree = serde_json::json!({"frames": n, "same_selection_within_2mm": same});
     }
-    let summary = serde_json::json!({
+    let mut summary = serde_json::json!({
         "threads": 1,
         "frames_per_scene": a.frames,
         "repeat": a.repeat,
@@ -323,9 +329,10 @@ pub fn run(a: &BenchArgs) -> Result<()> {
         "python_opencv_thesis": python,
         "rust_vs_python_thesis_agreement": agree,
     });
+    stamp(&mut summary, SCHEMA, &provenance);
     let text = serde_json::to_string_pretty(&summary)?;
     std::fs::write(a.out.join("bench.json"), &text)?;
-    write_md(a, &summary)?;
+    write_md(a, &summary, &provenance)?;
     println!("{text}");
     Ok(())
 }
@@ -391,13 +398,14 @@ impl StageSums {
     }
 }
 
-fn write_md(a: &BenchArgs, s: &serde_json::Value) -> Result<()> {
+fn write_md(a: &BenchArgs, s: &serde_json::Value, provenance: &Provenance) -> Result<()> {
     use std::fmt::Write;
     let mut md = String::new();
     writeln!(
         md,
         "# Grasp planning benchmark (single-threaded, 640×480)\n"
     )?;
+    writeln!(md, "{}\n", provenance.markdown_line())?;
     writeln!(
         md,
         "| scene | method | median ms | p99 ms | mean ms | n |\n|---|---|---|---|---|---|"
@@ -647,4 +655,43 @@ fn serve_round_trips(
         .join()
         .map_err(|_| anyhow::anyhow!("server thread panicked"))??;
     result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One frame per scene, no serve round trip, no Python: bench.json keeps its keys and
+    /// carries the schema and the provenance; bench.md shows it.
+    #[test]
+    fn bench_json_carries_schema_and_provenance() {
+        let repo = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+        let out = std::env::temp_dir().join(format!("tidyarm-bench-grasp-{}", std::process::id()));
+        let a = BenchArgs {
+            config: repo.join("config/tidyarm.toml"),
+            one: repo.join("scenarios/thesis/black-block.toml"),
+            six: repo.join("scenarios/thesis/prototype-run.toml"),
+            frames: 1,
+            repeat: 1,
+            no_serve: true,
+            no_python: true,
+            out: out.clone(),
+        };
+        run(&a).expect("the benchmark runs");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("bench.json")).unwrap())
+                .unwrap();
+        let md = std::fs::read_to_string(out.join("bench.md")).unwrap();
+        let _ = std::fs::remove_dir_all(&out);
+        let p = shared_types::provenance::check_report(&json, SCHEMA)
+            .unwrap_or_else(|e| panic!("bench.json: {e}"));
+        let cfg = rt_config::Config::load(&a.config).unwrap();
+        assert_eq!(p.config_sha256, Some(cfg.effective_sha256()));
+        assert_eq!(json["in_process"].as_array().unwrap().len(), 6);
+        assert_eq!(json["threads"], 1);
+        assert!(
+            md.lines().any(|l| l.starts_with("Provenance: tidyarm ")),
+            "{md}"
+        );
+    }
 }

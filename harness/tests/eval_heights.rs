@@ -28,7 +28,22 @@ fn median_height_error(scenario: &str, trials: u32) -> (f64, Vec<f64>) {
         out: out.clone(),
     };
     let report = eval::run(&args).expect("evaluation runs");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     let _ = std::fs::remove_dir_all(&out);
+    // report.json: the schema and the provenance beside the keys it always had
+    shared_types::provenance::check_report(&json, eval::SCHEMA)
+        .unwrap_or_else(|e| panic!("report.json: {e}"));
+    assert!(json["summary"]["success_rate_feasible"].is_number());
+    assert_eq!(
+        json["trials"].as_array().unwrap().len(),
+        report.trials.len()
+    );
+    assert!(
+        md.lines().any(|l| l.starts_with("Provenance: tidyarm ")),
+        "{md}"
+    );
     let mut errs: Vec<f64> = report
         .trials
         .iter()

@@ -54,6 +54,12 @@ fn short_latency_test_with_ipc_load_and_a_peer_kill_writes_the_full_report() {
     assert_eq!(summary["allocations_in_cycle"], 0);
     let r: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let p = shared_types::provenance::check_report(&r, "tidyarm.latency-test/1")
+        .unwrap_or_else(|e| panic!("report.json: {e}"));
+    assert!(
+        p.config_sha256.is_some(),
+        "the run's tidyarm.toml is hashed"
+    );
     let mut keys = vec![
         "host.kernel",
         "host.preempt_rt",

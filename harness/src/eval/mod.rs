@@ -13,9 +13,10 @@ use robot_sim::judge::{self, Grasp, JudgeObject, JudgeParams, oracle, robust};
 use robot_sim::render::{self, RenderOptions};
 use robot_sim::scene::{Scene, placement, trial_seed};
 use serde::Serialize;
+use shared_types::provenance::Provenance;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::time::{Instant, SystemTime};
 
 pub mod diag;
 
@@ -223,8 +224,15 @@ pub struct Summary {
     pub wall_time_s: f64,
 }
 
+/// `"schema"` of report.json.
+pub const SCHEMA: &str = "tidyarm.eval-grasp/1";
+
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
+    /// [`SCHEMA`].
+    pub schema: &'static str,
+    /// The build, configuration, host, command line and when the evaluation began.
+    pub provenance: Provenance,
     pub method: &'static str,
     pub trials_per_object: u32,
     pub judge_trials: u32,
@@ -391,8 +399,10 @@ fn grasp_of(p: &GraspPlan, obj: usize) -> Option<(Grasp, String)> {
 /// Runs the evaluation.
 pub fn run(a: &EvalArgs) -> Result<Report> {
     let t_all = Instant::now();
+    let started = SystemTime::now();
     opencv::core::set_num_threads(1)?;
     let cfg = rt_config::Config::load(&a.config)?;
+    let provenance = Provenance::new(started, Some(cfg.effective_sha256()));
     let params = Params::from_config(&cfg);
     let jp = JudgeParams::from_config(&cfg);
     let judge_trials = a.judge_trials.unwrap_or(cfg.judge.trials);
@@ -654,6 +664,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
     }
     let report = summarise(
         a,
+        provenance,
         judge_trials,
         used,
         skipped,
@@ -666,6 +677,7 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
 
 fn summarise(
     a: &EvalArgs,
+    provenance: Provenance,
     judge_trials: u32,
     scenarios: Vec<String>,
     skipped: Vec<String>,
@@ -786,6 +798,8 @@ fn summarise(
         .map(|r| r.planning_ms)
         .collect();
     Report {
+        schema: SCHEMA,
+        provenance,
         method: a.method.name(),
         trials_per_object: a.trials,
         judge_trials,
@@ -824,6 +838,7 @@ fn write_outputs(out: &Path, r: &Report) -> Result<()> {
         "{} trials per object, robust judge with {} Monte-Carlo trials; success = robust p_success ≥ 0.5; a trial is feasible when the oracle's robust p_success at that trial's pose is ≥ 0.8 (an object is marked feasible when most of its trials are).\n",
         r.trials_per_object, r.judge_trials
     )?;
+    writeln!(md, "{}\n", r.provenance.markdown_line())?;
     writeln!(
         md,
         "| object | successes / failures | no plan | p_success mean | oracle p | feasible (trials) | successes on feasible trials | regret | correct rejections / cases | failure outcomes |"

@@ -39,6 +39,7 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde::Serialize;
 use shared_types::ipc::create_node;
+use shared_types::provenance::Provenance;
 use shared_types::services::open_robot_state;
 use shared_types::state::{RobotState, servo_mode};
 use shared_types::supervisor::{
@@ -47,7 +48,7 @@ use shared_types::supervisor::{
 };
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tidyarm_client::procgroup::ManagedChild;
 
 use crate::cell::{CellProcess, Clock, SimCell, SimCellOptions};
@@ -340,9 +341,16 @@ pub struct MatrixArgs {
     pub cell_timeout_s: f64,
 }
 
+/// `"schema"` of fault-matrix.json.
+pub const SCHEMA: &str = "tidyarm.fault-matrix/1";
+
 /// The whole matrix.
 #[derive(Debug, Clone, Serialize)]
 pub struct MatrixReport {
+    /// [`SCHEMA`].
+    pub schema: &'static str,
+    /// The build, the `--config` the cells derive theirs from, host, command line, start.
+    pub provenance: Provenance,
     /// Every cell.
     pub cells: Vec<CellReport>,
     /// Cells that held.
@@ -363,6 +371,10 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
         .with_context(|| format!("unable to create {}", a.out.display()))?;
     let out = std::path::absolute(&a.out)?;
     let wall0 = Instant::now();
+    let started = SystemTime::now();
+    let base_config = rt_config::Config::load(&a.config)
+        .with_context(|| format!("unable to load {}", a.config.display()))?;
+    let provenance = Provenance::new(started, Some(base_config.effective_sha256()));
     let cells: Vec<AnyCell> = CellSpec::all()
         .into_iter()
         .map(AnyCell::Process)
@@ -452,6 +464,8 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
     results.sort_by_key(|(i, _)| *i);
     let cells: Vec<CellReport> = results.into_iter().map(|(_, r)| r).collect();
     let report = MatrixReport {
+        schema: SCHEMA,
+        provenance,
         survived: cells.iter().filter(|c| c.survived).count(),
         unsafe_motions: cells
             .iter()
@@ -468,12 +482,19 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
         wall_s: wall0.elapsed().as_secs_f64(),
         cells,
     };
-    std::fs::write(
-        out.join("fault-matrix.json"),
-        serde_json::to_string_pretty(&report)?,
-    )?;
-    std::fs::write(out.join("fault-matrix.md"), markdown(&report))?;
+    write_report(&out, &report)?;
     Ok(report)
+}
+
+/// Writes `fault-matrix.json` and `fault-matrix.md` into `out`.
+pub fn write_report(out: &Path, report: &MatrixReport) -> Result<()> {
+    let json = out.join("fault-matrix.json");
+    std::fs::write(&json, serde_json::to_string_pretty(report)?)
+        .with_context(|| format!("unable to write {}", json.display()))?;
+    let md = out.join("fault-matrix.md");
+    std::fs::write(&md, markdown(report))
+        .with_context(|| format!("unable to write {}", md.display()))?;
+    Ok(())
 }
 
 fn cell_dir(out: &Path, spec: CellSpec) -> PathBuf {
@@ -1158,6 +1179,7 @@ fn markdown(r: &MatrixReport) -> String {
         r.baseline_missed,
         r.wall_s
     );
+    let _ = writeln!(s, "{}\n", r.provenance.markdown_line());
     let _ = writeln!(
         s,
         "| fault | target | phase | clock | survived | stop [mm] | d_max [mm] | peak decel / limit | missed (baseline) | ledger before → after | lost | observed |"
@@ -1206,5 +1228,72 @@ mod tests {
                 assert_eq!(c.clock(), Clock::Realtime, "{}", c.name());
             }
         }
+    }
+
+    #[test]
+    fn fault_matrix_json_carries_schema_and_provenance_beside_its_keys() {
+        let cfg = rt_config::Config::load(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tidyarm.toml"),
+        )
+        .unwrap();
+        let cell = CellReport {
+            name: "sigkill/planner/grasping".into(),
+            fault: "sigkill".into(),
+            target: "planner".into(),
+            phase: "grasping".into(),
+            clock: "realtime".into(),
+            expected: "the supervisor waits and retries".into(),
+            observed: "placed after a restart".into(),
+            survived: true,
+            fault_robot_time_s: Some(3.5),
+            speed_at_fault_mps: Some(0.1),
+            stop_distance_m: None,
+            stop_bound_m: None,
+            peak_decel_ratio: None,
+            missed_answers: 0,
+            baseline_missed: 0,
+            ledger_before: 1,
+            ledger_after: 2,
+            objects_lost: 0,
+            wall_s: 20.0,
+            dir: "cells/sigkill-planner-grasping".into(),
+        };
+        let report = MatrixReport {
+            schema: SCHEMA,
+            provenance: Provenance::new(SystemTime::now(), Some(cfg.effective_sha256())),
+            cells: vec![cell],
+            survived: 1,
+            unsafe_motions: 0,
+            objects_lost: 0,
+            baseline_missed: serde_json::json!({"realtime": 0, "lockstep": 0}),
+            wall_s: 21.0,
+        };
+        let out = std::env::temp_dir().join(format!("tidyarm-fmx-report-{}", std::process::id()));
+        std::fs::create_dir_all(&out).unwrap();
+        write_report(&out, &report).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("fault-matrix.json")).unwrap())
+                .unwrap();
+        let md = std::fs::read_to_string(out.join("fault-matrix.md")).unwrap();
+        let _ = std::fs::remove_dir_all(&out);
+        let p = shared_types::provenance::check_report(&json, SCHEMA)
+            .unwrap_or_else(|e| panic!("fault-matrix.json: {e}"));
+        assert_eq!(p.config_sha256, Some(cfg.effective_sha256()));
+        for k in [
+            "cells",
+            "survived",
+            "unsafe_motions",
+            "objects_lost",
+            "baseline_missed",
+            "wall_s",
+        ] {
+            assert!(json.get(k).is_some(), "fault-matrix.json lacks {k}");
+        }
+        assert_eq!(json["cells"][0]["name"], "sigkill/planner/grasping");
+        assert_eq!(
+            md.lines().filter(|l| l.starts_with("Provenance: ")).count(),
+            1,
+            "{md}"
+        );
     }
 }

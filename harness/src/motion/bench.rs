@@ -9,8 +9,10 @@ use nalgebra::{Isometry3, Vector3};
 use rt_config::Config;
 use serde::Serialize;
 use shared_types::kinematics::{JOINTS, Lbr4};
+use shared_types::provenance::Provenance;
 use shared_types::trajectory::TrajectoryLimits;
 use std::path::{Path, PathBuf};
+use std::time::SystemTime;
 use supervisor::motion::execute::{Executed, Executor, GuardStop, Sample};
 use supervisor::motion::ik::{GlobalConfig, IkError};
 use supervisor::motion::plan::{self, PlannedMove, Planner};
@@ -192,9 +194,16 @@ pub struct StationDistances {
     pub tray_start: f64,
 }
 
+/// `"schema"` of report.json.
+pub const SCHEMA: &str = "tidyarm.motion-bench/1";
+
 /// The report.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
+    /// [`SCHEMA`].
+    pub schema: &'static str,
+    /// The build, configuration, host, command line and when the benchmark began.
+    pub provenance: Provenance,
     /// Execution mode.
     pub mode: String,
     /// Objects.
@@ -276,8 +285,10 @@ pub fn one_object_layout_of(
 
 /// Runs the benchmark with an executor.
 pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
+    let started = SystemTime::now();
     let cfg = Config::load(&opts.config)
         .with_context(|| format!("unable to load {}", opts.config.display()))?;
+    let provenance = Provenance::new(started, Some(cfg.effective_sha256()));
     let planner = planner(&cfg, opts.tcp_accel_mps2);
     let arm = *planner.ik.arm();
     let mut geo = geometry(&cfg, &arm);
@@ -453,6 +464,8 @@ pub fn run(opts: &BenchOptions, exec: &mut dyn Executor) -> Result<Report> {
     }
     let max_speed = samples.iter().map(|s| s.tcp_speed_mps).fold(0.0, f64::max);
     let report = Report {
+        schema: SCHEMA,
+        provenance,
         mode: exec.mode().to_string(),
         objects: objects.len(),
         total_s: t,
@@ -554,6 +567,7 @@ fn markdown(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(s, "# motion-bench: {} object(s)\n", r.objects);
     let _ = writeln!(s, "Mode: {}\n", r.mode);
+    let _ = writeln!(s, "{}\n", r.provenance.markdown_line());
     let _ = writeln!(
         s,
         "Total robot time of motion **{:.2} s** (thesis Table 4.1: {:.2} s) at TCP speed ≤ {:.2} m/s, TCP acceleration {:.2} m/s². Max TCP speed {:.4} m/s, max joint velocity ratio {:.3}, configuration {} with {} changes, {} IK failures, {} servo rejections, {} speed-override cycles.\n",
@@ -757,6 +771,17 @@ mod tests {
         ] {
             assert!(json.get(k).is_some(), "report.json lacks {k}");
         }
+        let p = shared_types::provenance::check_report(&json, SCHEMA)
+            .unwrap_or_else(|e| panic!("report.json: {e}"));
+        assert_eq!(
+            p.config_sha256,
+            Some(Config::load(repo_config()).unwrap().effective_sha256())
+        );
+        let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+        assert!(
+            md.lines().any(|l| l.starts_with("Provenance: tidyarm ")),
+            "{md}"
+        );
         for f in [
             "report.md",
             "tcp_speed.svg",

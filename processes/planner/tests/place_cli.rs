@@ -197,7 +197,16 @@ fn place_bench_writes_the_report() {
             assert!(!pc[0][k].is_null(), "missing per_class {k}");
         }
     }
-    assert!(dir.join("report.md").is_file());
+    let p = shared_types::provenance::check_report(&r, "tidyarm.place-bench/1")
+        .unwrap_or_else(|e| panic!("report.json: {e}"));
+    assert_eq!(p.config_sha256, None, "place-bench reads no config");
+    assert_eq!(p.command_line[1], "place-bench");
+    assert!(r["command"].as_str().unwrap().contains("place-bench"));
+    let md = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(
+        md.lines().any(|l| l.starts_with("Provenance: tidyarm ")),
+        "{md}"
+    );
     let svgs = std::fs::read_dir(&dir)
         .unwrap()
         .filter(|e| {

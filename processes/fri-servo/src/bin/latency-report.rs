@@ -16,6 +16,7 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use serde_json::{Value, json};
+use shared_types::provenance::{Provenance, stamp};
 
 #[derive(Parser)]
 #[command(
@@ -29,7 +30,14 @@ struct Cli {
     /// Gate thresholds (applied on PREEMPT_RT hosts only).
     #[arg(long)]
     gate: Option<PathBuf>,
+    /// The configuration the run used, hashed into the provenance (default: `--dir`/tidyarm.toml,
+    /// which scripts/latency-test writes; none when that is absent).
+    #[arg(long)]
+    config: Option<PathBuf>,
 }
+
+/// `"schema"` of report.json.
+const SCHEMA: &str = "tidyarm.latency-test/1";
 
 fn read_json(p: &Path) -> Result<Value> {
     let t =
@@ -171,7 +179,20 @@ fn width_for(max_us: f64) -> u64 {
 }
 
 fn run(cli: Cli) -> Result<bool> {
+    let started = std::time::SystemTime::now();
     let d = &cli.dir;
+    let config_sha256 = match &cli.config {
+        Some(c) => Some(rt_config::Config::load(c)?.effective_sha256()),
+        None => {
+            let c = d.join("tidyarm.toml");
+            if c.is_file() {
+                Some(rt_config::Config::load(&c)?.effective_sha256())
+            } else {
+                None
+            }
+        }
+    };
+    let provenance = Provenance::new(started, config_sha256);
     let meta = read_json(&d.join("meta.json"))?;
     let servo = read_json(&d.join("servo.json"))?;
     let robot = read_json(&d.join("robot.json"))?;
@@ -352,6 +373,7 @@ fn run(cli: Cli) -> Result<bool> {
         "results": gate_results,
         "passed": !gate_failed,
     });
+    stamp(&mut report, SCHEMA, &provenance);
     std::fs::write(
         d.join("report.json"),
         serde_json::to_string_pretty(&report)?,
@@ -425,6 +447,10 @@ fn markdown(r: &Value) -> String {
     };
     let mut s = String::new();
     s.push_str("# tidyarm latency test\n\n");
+    if let Ok(p) = serde_json::from_value::<Provenance>(r["provenance"].clone()) {
+        s.push_str(&p.markdown_line());
+        s.push_str("\n\n");
+    }
     s.push_str(&format!(
         "Host: kernel `{}`, PREEMPT_RT: **{}**, {} CPUs, isolated: `{}`, governor: `{}`.\n\n",
         n(&r["host"]["kernel"]),
@@ -532,6 +558,54 @@ fn main() -> ExitCode {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The inputs of a run that measured nothing: the report is still complete and carries the
+    /// schema and the provenance (with the run's config hashed).
+    #[test]
+    fn report_json_carries_schema_and_provenance() {
+        let d = std::env::temp_dir().join(format!("tidyarm-latency-report-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(
+            d.join("meta.json"),
+            r#"{"period_s": 0.001, "duration_s": 1, "load": "none", "kill_peer": 0}"#,
+        )
+        .unwrap();
+        std::fs::write(d.join("servo.json"), "{}").unwrap();
+        std::fs::write(d.join("robot.json"), "{}").unwrap();
+        let config = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/tidyarm.toml");
+        std::fs::copy(&config, d.join("tidyarm.toml")).unwrap();
+        let passed = run(Cli {
+            dir: d.clone(),
+            gate: None,
+            config: None,
+        })
+        .unwrap();
+        assert!(passed);
+        let json = read_json(&d.join("report.json")).unwrap();
+        let md = std::fs::read_to_string(d.join("report.md")).unwrap();
+        let _ = std::fs::remove_dir_all(&d);
+        let p = shared_types::provenance::check_report(&json, SCHEMA)
+            .unwrap_or_else(|e| panic!("report.json: {e}"));
+        assert_eq!(
+            p.config_sha256,
+            Some(rt_config::Config::load(&config).unwrap().effective_sha256())
+        );
+        for k in [
+            "host",
+            "servo",
+            "robot",
+            "cyclictest",
+            "derived",
+            "gate",
+            "meta",
+        ] {
+            assert!(json.get(k).is_some(), "report.json lacks {k}");
+        }
+        assert!(
+            md.lines().any(|l| l.starts_with("Provenance: tidyarm ")),
+            "{md}"
+        );
+    }
 
     #[test]
     fn cyclictest_histogram_parses() {

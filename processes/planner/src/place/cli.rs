@@ -600,6 +600,8 @@ pub fn parse_classes(s: &str) -> anyhow::Result<Vec<usize>> {
 }
 
 pub fn run_bench(a: &BenchArgs) -> anyhow::Result<()> {
+    // the benchmark reads no configuration file: its setting is the command line
+    let provenance = shared_types::provenance::Provenance::new(std::time::SystemTime::now(), None);
     let classes = parse_classes(&a.classes)?;
     if !(1..=100).contains(&a.instances) {
         bail!(
@@ -726,6 +728,7 @@ pub fn run_bench(a: &BenchArgs) -> anyhow::Result<()> {
         (pic[0] as usize, pic[1], pic[2]),
         &best,
         &command,
+        &provenance,
     )?;
     // summary on stdout (JSON)
     let summary: Vec<serde_json::Value> = res

@@ -7,11 +7,15 @@ use std::path::Path;
 
 use anyhow::Context as _;
 use plotkit::{Drawing, LinePlot, Series};
+use shared_types::provenance::{Provenance, stamp};
 
 use super::bench::{BenchResult, GripMode, Mode, RunResult, Setting};
 use super::br;
 use super::geom::Axis;
 use super::packer::{Clearance, Placed};
+
+/// `"schema"` of report.json.
+pub const SCHEMA: &str = "tidyarm.place-bench/1";
 
 /// Selects the methods of one plot.
 type MethodFilter = dyn Fn(&str) -> bool;
@@ -134,6 +138,7 @@ pub fn write(
     picture_instance: (usize, u32, u32),
     best: &dyn Fn(&Setting) -> String,
     command: &str,
+    provenance: &Provenance,
 ) -> anyhow::Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("unable to create {}", out.display()))?;
     let settings = sorted_settings(res);
@@ -147,6 +152,7 @@ pub fn write(
         }
     }
     json["command"] = command.into();
+    stamp(&mut json, SCHEMA, provenance);
     let jp = out.join("report.json");
     std::fs::write(&jp, serde_json::to_string_pretty(&json)? + "\n")
         .with_context(|| format!("unable to write {}", jp.display()))?;
@@ -233,6 +239,7 @@ pub fn write(
     let mut md = String::new();
     let _ = writeln!(md, "# Placement benchmark\n");
     let _ = writeln!(md, "Command: `{command}`\n");
+    let _ = writeln!(md, "{}\n", provenance.markdown_line());
     let _ = writeln!(
         md,
         "Bischoff–Ratcliff classes {:?}, problems {}..={} × {} orderings per class; tray 587×233 \

@@ -7,6 +7,7 @@ use rt_config::Config;
 use serde::Serialize;
 use shared_types::grasp::{GraspCandidate, GraspResponse};
 use shared_types::place::PlaceResponse;
+use shared_types::provenance::Provenance;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -140,9 +141,17 @@ impl ObjectRow {
     }
 }
 
+/// `"schema"` of report.json.
+pub const SCHEMA: &str = "tidyarm.run/1";
+
 /// The report.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunReport {
+    /// [`SCHEMA`].
+    pub schema: &'static str,
+    /// The build, configuration, host and command line; `started_at` is when the supervisor
+    /// attached to the cell (where `wall_s` starts).
+    pub provenance: Provenance,
     pub scenario: String,
     pub method: String,
     /// Robot time of the whole run (reference run to the last move), s.
@@ -170,7 +179,13 @@ pub struct RunReport {
 
 impl RunReport {
     /// The report of a finished run.
-    pub fn new(label: &str, method: &str, r: &RunRecord, wall_s: f64) -> Self {
+    pub fn new(
+        label: &str,
+        method: &str,
+        r: &RunRecord,
+        wall_s: f64,
+        provenance: Provenance,
+    ) -> Self {
         let motion_robot_s = r
             .phases
             .iter()
@@ -187,6 +202,8 @@ impl RunReport {
             }
         }
         RunReport {
+            schema: SCHEMA,
+            provenance,
             scenario: label.to_string(),
             method: method.to_string(),
             total_robot_s: r.total_robot_s,
@@ -261,6 +278,7 @@ impl RunReport {
             self.speed_overrides,
             self.stop_reason
         );
+        let _ = writeln!(s, "{}\n", self.provenance.markdown_line());
         let _ = writeln!(
             s,
             "| # | grasp (table) x, y [m] | yaw [rad] | opening [mm] | height est. [mm] | planning [ms] | slot on tray x, y, w, h [mm] | gripped [mm] | outcome | handed over | overlay |"

@@ -14,13 +14,14 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use rt_config::Config;
 use shared_types::ipc::{IpcSetup, cleanup_stale_nodes, create_node};
+use shared_types::provenance::Provenance;
 use shared_types::state::servo_mode;
 use shared_types::supervisor::{
     CommandReply, SupervisorStatus, event_kind, open_supervisor_command, open_supervisor_status,
 };
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 use tidyarm_client::gripper::{DriverConfig, Gripper};
 use tidyarm_client::motion::{MotionClient, MotionClientOptions};
 use tidyarm_client::planner::PlannerClient;
@@ -231,6 +232,7 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
     }
     notify(Lifecycle::Ready);
     let wall0 = Instant::now();
+    let attached_at = SystemTime::now();
     let mut last_status: Option<SupervisorStatus> = None;
     let mut last_status_at = Instant::now() - STATUS_PERIOD;
     let mut last_fresh = Instant::now();
@@ -371,7 +373,14 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 Mode::Run => opts.out.clone(),
                 Mode::Serve => opts.out.join(format!("run-{:03}", rec.run)),
             };
-            let json = write_report(&dir, &cfg, opts, &rec, wall0.elapsed().as_secs_f64())?;
+            let json = write_report(
+                &dir,
+                &cfg,
+                opts,
+                &rec,
+                wall0.elapsed().as_secs_f64(),
+                attached_at,
+            )?;
             let now = io.motion.state().map_or(0, |s| s.robot_time_ns);
             io.events.emit(
                 event_kind::REPORT,
@@ -409,8 +418,14 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 && end.report.is_none()
                 && let Some(rec) = machine.finish_run()
             {
-                let json =
-                    write_report(&opts.out, &cfg, opts, &rec, wall0.elapsed().as_secs_f64())?;
+                let json = write_report(
+                    &opts.out,
+                    &cfg,
+                    opts,
+                    &rec,
+                    wall0.elapsed().as_secs_f64(),
+                    attached_at,
+                )?;
                 end.last_run = Some(rec.end.clone());
                 end.report = Some(json);
             }
@@ -461,9 +476,11 @@ fn write_report(
     opts: &ServiceOptions,
     rec: &RunRecord,
     wall_s: f64,
+    attached_at: SystemTime,
 ) -> Result<serde_json::Value> {
     std::fs::create_dir_all(dir).with_context(|| format!("unable to create {}", dir.display()))?;
-    let report = RunReport::new(&opts.label, opts.method.name(), rec, wall_s);
+    let provenance = Provenance::new(attached_at, Some(cfg.effective_sha256()));
+    let report = RunReport::new(&opts.label, opts.method.name(), rec, wall_s, provenance);
     report.write(dir, &rec.samples, cfg, &rec.placed_history)?;
     tracing::info!(
         "run {}: {} placed, {} handed over, {} left on the tray, {:.1} s robot time; report in {}",

@@ -1580,9 +1580,28 @@ fn status_and_report_carry_failures_by_outcome() {
     assert_eq!(j["counts"]["failed"]["NO_CONTACT"], 1);
     assert_eq!(j["state"], "done");
     let rec = r.m.take_report().unwrap();
-    let report = crate::app::report::RunReport::new("test", "improved", &rec, 1.0);
+    let cfg = repo_config();
+    let provenance = cfg.provenance();
+    let report = crate::app::report::RunReport::new("test", "improved", &rec, 1.0, provenance);
     assert_eq!(report.failures.get("NO_CONTACT"), Some(&1));
     assert_eq!(report.attempts, 1);
+    // report.json keeps its keys and carries the schema and the provenance; report.md shows it
+    report
+        .write(&r.dir, &rec.samples, &cfg, &rec.placed_history)
+        .unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.dir.join("report.json")).unwrap()).unwrap();
+    let p = shared_types::provenance::check_report(&json, crate::app::report::SCHEMA)
+        .unwrap_or_else(|e| panic!("report.json: {e}"));
+    assert_eq!(p.config_sha256, Some(cfg.effective_sha256()));
+    assert_eq!(json["failures"]["NO_CONTACT"], 1);
+    assert_eq!(json["attempts"], 1);
+    let md = std::fs::read_to_string(r.dir.join("report.md")).unwrap();
+    assert_eq!(
+        md.lines().filter(|l| l.starts_with("Provenance: ")).count(),
+        1,
+        "{md}"
+    );
 }
 
 #[test]
