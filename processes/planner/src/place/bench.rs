@@ -17,7 +17,7 @@ pub use super::packer::Mode;
 pub const BR_UNIT_M: f64 = 0.001;
 
 /// How benchmark boxes are gripped under the grip-axis model.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum GripMode {
     /// Jaws close across the footprint's short side.

@@ -23,9 +23,9 @@ pub struct PlaceArgs {
     /// Jaw thickness g in metres (default: `[gripper] finger_thickness_m`).
     #[arg(long)]
     pub jaw_m: Option<f64>,
-    /// `inflate` or `grip-axis` (default: `[place] clearance`).
-    #[arg(long)]
-    pub clearance: Option<String>,
+    /// The clearance model (default: `[place] clearance`).
+    #[arg(long, value_enum)]
+    pub clearance: Option<Clearance>,
     /// The tray rim needs jaw clearance (default: `[cell.tray] rim`).
     #[arg(long)]
     pub tray_rim: bool,
@@ -34,8 +34,8 @@ pub struct PlaceArgs {
     pub method: Option<String>,
     /// `skip`: a box that fits nowhere is reported and the stream continues; `stop`: the fill
     /// ends there (the benchmark's two fill semantics).
-    #[arg(long, default_value = "skip")]
-    pub mode: String,
+    #[arg(long, value_enum, default_value = "skip")]
+    pub mode: Mode,
     /// JSON list in arrival order of `{"w_m", "h_m", "grip_axis": "x"|"y"}`.
     #[arg(long)]
     pub boxes: PathBuf,
@@ -172,7 +172,7 @@ fn tray_setup(
     cfg: &rt_config::Config,
     tray_m: &Option<String>,
     jaw_m: Option<f64>,
-    clearance: &Option<String>,
+    clearance: Option<Clearance>,
     tray_rim: bool,
 ) -> anyhow::Result<([f64; 2], f64, Clearance, bool)> {
     let tray = match tray_m {
@@ -183,11 +183,12 @@ fn tray_setup(
     if !(jaw.is_finite() && (0.0..=0.1).contains(&jaw)) {
         bail!("unable to use --jaw-m {jaw} since it must be in [0, 0.1] m");
     }
-    let clearance: Clearance = clearance
-        .as_deref()
-        .unwrap_or(&cfg.place.clearance)
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("unable to choose the clearance model since {e}"))?;
+    let clearance: Clearance = match clearance {
+        Some(c) => c,
+        None => cfg.place.clearance.parse().map_err(|e: String| {
+            anyhow::anyhow!("unable to choose the clearance model of place.clearance since {e}")
+        })?,
+    };
     Ok((tray, jaw, clearance, tray_rim || cfg.cell.tray.rim))
 }
 
@@ -208,11 +209,8 @@ fn read_json<T: serde::de::DeserializeOwned>(
 pub fn run_place(a: &PlaceArgs) -> anyhow::Result<()> {
     let cfg = load_config(&a.config)?;
     let (tray, jaw, clearance, rim) =
-        tray_setup(&cfg, &a.tray_m, a.jaw_m, &a.clearance, a.tray_rim)?;
-    let mode: Mode = a
-        .mode
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("unable to parse --mode since {e}"))?;
+        tray_setup(&cfg, &a.tray_m, a.jaw_m, a.clearance, a.tray_rim)?;
+    let mode = a.mode;
     let method = resolve_method(
         a.method.as_deref().unwrap_or(&cfg.place.method),
         clearance,
@@ -277,9 +275,9 @@ pub struct PlaceSetArgs {
     /// Jaw thickness g in metres (default: `[gripper] finger_thickness_m`).
     #[arg(long)]
     pub jaw_m: Option<f64>,
-    /// `inflate` or `grip-axis` (default: `[place] clearance`).
-    #[arg(long)]
-    pub clearance: Option<String>,
+    /// The clearance model (default: `[place] clearance`).
+    #[arg(long, value_enum)]
+    pub clearance: Option<Clearance>,
     /// The tray rim needs jaw clearance (default: `[cell.tray] rim`).
     #[arg(long)]
     pub tray_rim: bool,
@@ -451,7 +449,7 @@ pub fn place_set(
 pub fn run_place_set(a: &PlaceSetArgs) -> anyhow::Result<()> {
     let cfg = load_config(&a.config)?;
     let (tray, jaw, clearance, rim) =
-        tray_setup(&cfg, &a.tray_m, a.jaw_m, &a.clearance, a.tray_rim)?;
+        tray_setup(&cfg, &a.tray_m, a.jaw_m, a.clearance, a.tray_rim)?;
     let method = resolve_method(
         a.method.as_deref().unwrap_or(&cfg.place.method),
         clearance,
@@ -535,18 +533,18 @@ pub struct BenchArgs {
     /// Orderings per instance.
     #[arg(long, default_value_t = 100)]
     pub orders: u32,
-    /// `stop`, `skip` or both (`stop,skip`).
-    #[arg(long, default_value = "stop")]
-    pub mode: String,
+    /// One or both fill semantics (`stop,skip`).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "stop")]
+    pub mode: Vec<Mode>,
     /// Jaw gap g in benchmark units, one or more (`0,10`).
     #[arg(long, default_value = "0")]
     pub gap: String,
-    /// `inflate`, `grip-axis` or both.
-    #[arg(long, default_value = "inflate")]
-    pub clearance: String,
+    /// One or both clearance models (`inflate,grip-axis`).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "inflate")]
+    pub clearance: Vec<Clearance>,
     /// With grip-axis: `short` (across the footprint's short side) or `free` (packer's choice).
-    #[arg(long, default_value = "short")]
-    pub grip: String,
+    #[arg(long, value_enum, default_value = "short")]
+    pub grip: GripMode,
     /// Boxes keep jaw clearance to the tray walls.
     #[arg(long)]
     pub tray_rim: bool,
@@ -565,16 +563,6 @@ pub struct BenchArgs {
     /// No progress bar on stderr.
     #[arg(long)]
     pub quiet: bool,
-}
-
-fn parse_list<T: std::str::FromStr<Err = String>>(what: &str, s: &str) -> anyhow::Result<Vec<T>> {
-    s.split(',')
-        .map(|x| {
-            x.trim()
-                .parse::<T>()
-                .map_err(|e| anyhow::anyhow!("unable to parse --{what} {x:?} since {e}"))
-        })
-        .collect()
 }
 
 /// Parses `1-15` / `1,3,8-10`.
@@ -618,12 +606,9 @@ pub fn run_bench(a: &BenchArgs) -> anyhow::Result<()> {
     if a.orders == 0 {
         bail!("unable to run since --orders must be at least 1");
     }
-    let modes: Vec<Mode> = parse_list("mode", &a.mode)?;
-    let clearances: Vec<Clearance> = parse_list("clearance", &a.clearance)?;
-    let grip: GripMode = a
-        .grip
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("unable to parse --grip: {e}"))?;
+    let modes: Vec<Mode> = a.mode.clone();
+    let clearances: Vec<Clearance> = a.clearance.clone();
+    let grip = a.grip;
     let gaps: Vec<f64> = a
         .gap
         .split(',')

@@ -22,12 +22,15 @@ pub const EPS_M: f64 = 1e-9;
 const MAX_QUANTA: f64 = (1u64 << 50) as f64;
 
 /// Jaw-clearance model.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum Clearance {
     /// Thesis §3.3.3: every box grown by g/2 on every side.
     Inflate,
     /// Clearance-zone model: free strips of width g on the two gripped sides only.
+    #[value(alias = "grip_axis", alias = "gripaxis")]
     GripAxis,
 }
 
@@ -131,7 +134,9 @@ impl PackerConfig {
 }
 
 /// What a fill does with a box that fits nowhere.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// The fill ends at the first box that does not fit (the tray is closed).
