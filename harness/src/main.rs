@@ -5,6 +5,7 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(
     name = "tidyarm-sim",
+    version = shared_types::provenance::VERSION_LINE,
     about = "tidyarm simulation harness: the simulated cell and simulator-only tools"
 )]
 struct Cli {
@@ -36,7 +37,7 @@ enum Cmd {
 }
 
 fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))

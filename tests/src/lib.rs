@@ -57,36 +57,52 @@ fn profile_args(dir: &Path) -> Vec<String> {
 /// Path of binary `name` of package `package`, building the package (once per test process)
 /// with the tests' profile so the binary is current.
 pub fn bin(package: &str, name: &str) -> PathBuf {
+    bins(&[(package, name)]).remove(0)
+}
+
+/// Paths of the binaries `(package, name)`, building their packages in one cargo run (once per
+/// test process and set of packages) with the tests' profile so the binaries are current.
+pub fn bins(list: &[(&str, &str)]) -> Vec<PathBuf> {
     static BUILT: OnceLock<Mutex<HashMap<String, Result<(), String>>>> = OnceLock::new();
     let dir = bin_dir();
-    let path = dir.join(name);
+    let mut packages: Vec<&str> = list.iter().map(|b| b.0).collect();
+    packages.sort_unstable();
+    packages.dedup();
+    let key = packages.join(" ");
     let m = BUILT.get_or_init(|| Mutex::new(HashMap::new()));
     let mut g = m.lock().unwrap_or_else(|e| e.into_inner());
-    let r = g.entry(package.to_string()).or_insert_with(|| {
+    let r = g.entry(key.clone()).or_insert_with(|| {
         if std::env::var_os("TIDYARM_TESTS_NO_BUILD").is_some() {
             return Ok(());
         }
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let target_dir = dir.parent().map(Path::to_path_buf);
         let mut c = Command::new(cargo);
-        c.current_dir(repo_root())
-            .args(["build", "-q", "-p", package, "--bins"])
-            .args(profile_args(&dir));
+        c.current_dir(repo_root()).args(["build", "-q"]);
+        for p in &packages {
+            c.args(["-p", p]);
+        }
+        c.arg("--bins").args(profile_args(&dir));
         if let Some(t) = target_dir {
             c.env("CARGO_TARGET_DIR", t);
         }
         match c.status() {
             Ok(s) if s.success() => Ok(()),
-            Ok(s) => Err(format!("cargo build -p {package} failed: {s}")),
-            Err(e) => Err(format!("unable to run cargo build -p {package}: {e}")),
+            Ok(s) => Err(format!("cargo build of {key} failed: {s}")),
+            Err(e) => Err(format!("unable to run cargo build of {key}: {e}")),
         }
     });
-    if let Err(e) = r
-        && !path.exists()
-    {
-        panic!("binary {name} of {package} unavailable: {e}");
-    }
-    path
+    list.iter()
+        .map(|(package, name)| {
+            let path = dir.join(name);
+            if let Err(e) = r.as_ref()
+                && !path.exists()
+            {
+                panic!("binary {name} of {package} unavailable: {e}");
+            }
+            path
+        })
+        .collect()
 }
 
 /// `tidyarm-sim`, with every process it starts for a cell with the supervisor attached built

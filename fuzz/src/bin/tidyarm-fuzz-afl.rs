@@ -6,6 +6,13 @@ static ALLOC: fri_servo::alloc_count::CountingAlloc = fri_servo::alloc_count::Co
 
 fn main() {
     let name = std::env::args().nth(1).unwrap_or_default();
+    if name == "--version" || name == "-V" {
+        println!(
+            "tidyarm-fuzz-afl {}",
+            shared_types::provenance::VERSION_LINE
+        );
+        return;
+    }
     let Some(target) = tidyarm_fuzz::target(&name) else {
         let names: Vec<_> = tidyarm_fuzz::TARGETS.iter().map(|t| t.name).collect();
         eprintln!(

@@ -4,7 +4,8 @@
 //! * `tidyarm-fuzz run TARGET FILE|DIR…` — runs each input once (a directory: every file in
 //!   it), prints `ok`/`CRASH` per input and exits 1 if any crashed (replays a crash AFL++ found,
 //!   with its panic message; `RUST_BACKTRACE=1` for the backtrace);
-//! * `tidyarm-fuzz seeds DIR` — writes the seed inputs as `DIR/<target>/seed-*`.
+//! * `tidyarm-fuzz seeds DIR` — writes the seed inputs as `DIR/<target>/seed-*`;
+//! * `tidyarm-fuzz --version` — the version and the build's commit.
 
 #[global_allocator]
 static ALLOC: fri_servo::alloc_count::CountingAlloc = fri_servo::alloc_count::CountingAlloc;
@@ -13,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 fn usage() -> ExitCode {
-    eprintln!("usage: tidyarm-fuzz list | run TARGET FILE|DIR... | seeds DIR");
+    eprintln!("usage: tidyarm-fuzz list | run TARGET FILE|DIR... | seeds DIR | --version");
     ExitCode::from(2)
 }
 
@@ -38,6 +39,10 @@ fn inputs(paths: &[String]) -> std::io::Result<Vec<PathBuf>> {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
+        Some("--version" | "-V") => {
+            println!("tidyarm-fuzz {}", shared_types::provenance::VERSION_LINE);
+            ExitCode::SUCCESS
+        }
         Some("list") => {
             for t in tidyarm_fuzz::TARGETS {
                 println!("{}\t{}", t.name, t.about);

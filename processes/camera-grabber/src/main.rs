@@ -18,6 +18,7 @@ use shared_types::ipc::{IpcSetup, cleanup_stale_nodes, create_node};
 #[derive(Parser)]
 #[command(
     name = "camera-grabber",
+    version = shared_types::provenance::VERSION_LINE,
     about = "Camera frames (V4L2, files, simulator) → camera/frame"
 )]
 struct Cli {
@@ -93,7 +94,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     lifecycle::run_main("camera-grabber", || run(cli))
 }
 

@@ -23,6 +23,7 @@ static ALLOC: fri_servo::alloc_count::CountingAlloc = fri_servo::alloc_count::Co
 #[derive(Parser, Debug)]
 #[command(
     name = "fri-servo",
+    version = shared_types::provenance::VERSION_LINE,
     about = "tidyarm real-time FRI servo",
     args_conflicts_with_subcommands = true
 )]
@@ -76,7 +77,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args: Args = rt_config::cli::parse();
     lifecycle::run_main("fri-servo", || run(args))
 }
 

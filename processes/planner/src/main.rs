@@ -5,7 +5,11 @@
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "planner", about = "tidyarm grasp and placement planner")]
+#[command(
+    name = "planner",
+    version = shared_types::provenance::VERSION_LINE,
+    about = "tidyarm grasp and placement planner"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -33,7 +37,7 @@ fn main() -> std::process::ExitCode {
 }
 
 fn run() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     match cli.cmd {
         Cmd::Grasp(a) => planner::grasp::cli::run(&a),
         Cmd::Serve(a) => planner::serve::run(&a),

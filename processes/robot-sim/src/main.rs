@@ -8,6 +8,7 @@ use clap::{Parser, Subcommand};
 #[derive(Parser)]
 #[command(
     name = "robot-sim",
+    version = shared_types::provenance::VERSION_LINE,
     about = "Simulated KUKA LWR4/KRC2lr cell for tidyarm"
 )]
 struct Cli {
@@ -32,7 +33,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     if let Command::Run(a) = &cli.cmd
         && let Some(f) = &a.ipc_config
     {

@@ -14,6 +14,7 @@ use supervisor::ctl::{CtlAction, CtlOptions, CtlOutcome};
 #[derive(Parser)]
 #[command(
     name = "supervisor",
+    version = shared_types::provenance::VERSION_LINE,
     about = "tidyarm supervisor: the application state machine on a running cell, its operator tools, motion planning tools"
 )]
 struct Cli {
@@ -307,7 +308,7 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     let mut code = None;
     // logging, the final error and its exit code (78 config, 69 unavailable, 1) as DESIGN §9 says
     let failed = rt_config::lifecycle::run_main("supervisor", || {

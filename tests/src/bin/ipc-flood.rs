@@ -66,6 +66,10 @@ fn main() -> Result<()> {
     let mut duration_s = 0.0f64;
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
+        if k == "--version" || k == "-V" {
+            println!("ipc-flood {}", shared_types::provenance::VERSION_LINE);
+            return Ok(());
+        }
         let v = it
             .next()
             .with_context(|| format!("unable to parse {k} since it needs a value"))?;

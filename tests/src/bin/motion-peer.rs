@@ -57,6 +57,10 @@ fn parse_args() -> Result<Args> {
             "--move-s" => a.move_s = val()?.parse()?,
             "--duration-s" => a.duration_s = val()?.parse()?,
             "--joint" => a.joint = val()?.parse()?,
+            "-V" | "--version" => {
+                println!("motion-peer {}", shared_types::provenance::VERSION_LINE);
+                std::process::exit(0);
+            }
             "-h" | "--help" => {
                 eprintln!(
                     "motion-peer [--prefix P] [--amplitude-rad 0.05] [--move-s 1.0] [--joint 6] [--duration-s 0]"

@@ -23,6 +23,7 @@ use shared_types::fri::{
 #[derive(Parser)]
 #[command(
     name = "fri-tool",
+    version = shared_types::provenance::VERSION_LINE,
     about = "Decode and encode FRI 1.x datagrams (KUKA LWR4 / KRC2lr)"
 )]
 struct Cli {
@@ -167,6 +168,6 @@ fn run(cli: Cli) -> Result<()> {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     rt_config::lifecycle::run_main("fri-tool", || run(cli))
 }

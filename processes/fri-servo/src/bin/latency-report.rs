@@ -21,6 +21,7 @@ use shared_types::provenance::{Provenance, stamp};
 #[derive(Parser)]
 #[command(
     name = "latency-report",
+    version = shared_types::provenance::VERSION_LINE,
     about = "Build the latency-test report from a run folder"
 )]
 struct Cli {
@@ -541,7 +542,7 @@ fn markdown(r: &Value) -> String {
 
 /// Exit 0 passed (or no gate), 3 the gate failed (DESIGN.md §9), else as `run_main` maps the error.
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli: Cli = rt_config::cli::parse();
     let mut passed = true;
     let code = rt_config::lifecycle::run_main("latency-report", || {
         passed = run(cli)?;
