@@ -13,6 +13,8 @@ pub mod mailbox;
 pub mod notify;
 pub mod peer;
 pub mod runtime;
-pub mod spsc;
 pub mod testkit;
-pub mod triple;
+
+/// The lock-free buffers (the command ring, the state triple buffer) live in `rt-sync`, where the
+/// loom models check them.
+pub use rt_sync::{spsc, triple};

@@ -3,9 +3,7 @@
 //! in place with [`Consumer::peek`] and releases it with [`Consumer::pop`]. No allocation after
 //! [`channel`], no locks, no system calls.
 
-use std::cell::UnsafeCell;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use crate::sync::{Arc, AtomicUsize, Ordering, UnsafeCell};
 
 struct Shared<T> {
     slots: Box<[UnsafeCell<T>]>,
@@ -20,14 +18,17 @@ struct Shared<T> {
 unsafe impl<T: Send> Sync for Shared<T> {}
 unsafe impl<T: Send> Send for Shared<T> {}
 
-/// Producer half.
+/// Producer half. Each half keeps its own index besides the shared one it alone stores: it never
+/// loads what only it writes.
 pub struct Producer<T> {
     shared: Arc<Shared<T>>,
+    tail: usize,
 }
 
 /// Consumer half.
 pub struct Consumer<T> {
     shared: Arc<Shared<T>>,
+    head: usize,
 }
 
 /// A ring of `capacity` slots, each initialised by `init` (all memory allocated here).
@@ -45,8 +46,9 @@ pub fn channel<T: Send>(
     (
         Producer {
             shared: shared.clone(),
+            tail: 0,
         },
-        Consumer { shared },
+        Consumer { shared, head: 0 },
     )
 }
 
@@ -54,20 +56,21 @@ impl<T: Send> Producer<T> {
     /// Fills the next free slot with `fill` and publishes it; `false` when the ring is full.
     pub fn try_push_with(&mut self, fill: impl FnOnce(&mut T)) -> bool {
         let s = &*self.shared;
-        let tail = s.tail.load(Ordering::Relaxed);
         let head = s.head.load(Ordering::Acquire);
-        if tail - head >= s.slots.len() {
+        if self.tail - head >= s.slots.len() {
             return false;
         }
         // SAFETY: the slot at `tail` is free (see Shared) and only this producer writes it.
-        fill(unsafe { &mut *s.slots[tail % s.slots.len()].get() });
-        s.tail.store(tail + 1, Ordering::Release);
+        let slot = &s.slots[self.tail % s.slots.len()];
+        fill(unsafe { &mut *slot.write_ptr() });
+        slot.end_write();
+        self.tail += 1;
+        s.tail.store(self.tail, Ordering::Release);
         true
     }
     /// Entries waiting.
     pub fn len(&self) -> usize {
-        let s = &*self.shared;
-        s.tail.load(Ordering::Acquire) - s.head.load(Ordering::Acquire)
+        self.tail - self.shared.head.load(Ordering::Acquire)
     }
     /// True when nothing waits.
     pub fn is_empty(&self) -> bool {
@@ -83,25 +86,25 @@ impl<T: Send> Consumer<T> {
     /// The oldest entry, if any (stays in the ring until [`pop`](Self::pop)).
     pub fn peek(&self) -> Option<&T> {
         let s = &*self.shared;
-        let head = s.head.load(Ordering::Relaxed);
-        let tail = s.tail.load(Ordering::Acquire);
-        if head == tail {
+        if self.head == s.tail.load(Ordering::Acquire) {
             return None;
         }
         // SAFETY: the slot at `head` is full and the producer does not touch it until `pop`.
-        Some(unsafe { &*s.slots[head % s.slots.len()].get() })
+        Some(unsafe { &*s.slots[self.head % s.slots.len()].read_ptr() })
     }
     /// Releases the oldest entry (no-op when empty).
     pub fn pop(&mut self) {
         let s = &*self.shared;
-        let head = s.head.load(Ordering::Relaxed);
-        if head != s.tail.load(Ordering::Acquire) {
-            s.head.store(head + 1, Ordering::Release);
+        if self.head != s.tail.load(Ordering::Acquire) {
+            // the borrow `peek` handed out ended with this `&mut self`; the slot goes back now
+            s.slots[self.head % s.slots.len()].end_read();
+            self.head += 1;
+            s.head.store(self.head, Ordering::Release);
         }
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(loom)))]
 mod tests {
     use super::*;
 
