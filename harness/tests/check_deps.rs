@@ -27,5 +27,5 @@ fn the_workspace_keeps_the_dependency_rule() {
 fn the_check_fails_on_a_broken_workspace_and_names_every_offence() {
     let (ok, text) = run(&["--self-test"]);
     assert!(ok, "{text}");
-    assert!(text.contains("fails with all 6 offences"), "{text}");
+    assert!(text.contains("fails with all 7 offences"), "{text}");
 }

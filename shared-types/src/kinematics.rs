@@ -179,7 +179,7 @@ pub fn within_position_limits(q: &JointVector, margin_rad: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use rand::{RngExt, SeedableRng};
 
     #[test]
     fn thesis_start_flange_matches_golden_value() {
@@ -217,7 +217,7 @@ mod tests {
             UnitQuaternion::from_euler_angles(0.1, -0.2, 0.3),
         );
         let arm = Lbr4::new(tool);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(11);
         for _ in 0..200 {
             let mut q = [0.0; 7];
             for (i, qi) in q.iter_mut().enumerate() {
@@ -245,7 +245,7 @@ mod tests {
 
     #[test]
     fn dh_transform_matches_the_textbook_matrix() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(3);
         for _ in 0..500 {
             let (t, a, d) = (
                 rng.random_range(-4.0..4.0),

@@ -674,8 +674,8 @@ mod tests {
 
     #[test]
     fn cubic_and_quintic_hit_the_knots_exactly() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(7);
         for quintic in [false, true] {
             let mut knots = [Knot::default(); 4];
             for (i, k) in knots.iter_mut().enumerate() {

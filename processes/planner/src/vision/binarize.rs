@@ -377,7 +377,7 @@ mod tests {
     use opencv::core::{self, Mat, Point, Size};
     use opencv::imgproc;
     use opencv::prelude::*;
-    use rand::{Rng, SeedableRng};
+    use rand::{RngExt, SeedableRng};
 
     fn opencv_reference(gray: &Mat, block: u32, offset: f64, k: u32) -> (Vec<u8>, Vec<u8>) {
         let mut bin = Mat::default();
@@ -445,7 +445,7 @@ mod tests {
     }
 
     fn random_image(w: i32, h: i32, seed: u64, smooth: bool) -> Mat {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
         let mut m = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, 0.0.into()).unwrap();
         {
             let d = m.data_bytes_mut().unwrap();
@@ -522,7 +522,7 @@ mod tests {
 
     #[test]
     fn speck_removal_keeps_every_possible_object() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(11);
         let mut removed_any = 0;
         for case in 0..40 {
             let (w, h) = (rng.random_range(5..120usize), rng.random_range(5..90usize));

@@ -396,7 +396,7 @@ mod tests {
     use opencv::core::{self, Mat, Vec4i, Vector};
     use opencv::imgproc;
     use opencv::prelude::*;
-    use rand::{Rng, SeedableRng};
+    use rand::{Rng, RngExt, SeedableRng};
 
     /// `cv::HoughLinesP` on the image of the points.
     pub(crate) fn opencv_lines(
@@ -507,7 +507,7 @@ mod tests {
 
     #[test]
     fn matches_opencv_on_polygon_outlines_and_clouds() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(4);
         let mut sets = thesis_sets();
         sets.push(HoughParams {
             rho: 2.0,
@@ -544,7 +544,7 @@ mod tests {
     fn matches_opencv_with_many_points() {
         // more than 32767 points: the 32-bit accumulator
         let (w, h) = (200usize, 190usize);
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(9);
         let pts: Vec<(i32, i32)> = (0..h as i32)
             .flat_map(|y| (0..w as i32).map(move |x| (x, y)))
             .filter(|_| rng.random_bool(0.95))

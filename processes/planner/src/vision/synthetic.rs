@@ -8,7 +8,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaterni
 use opencv::core::{self, Mat, Point, Scalar, Vector};
 use opencv::imgproc;
 use opencv::prelude::*;
-use rand::{Rng, SeedableRng};
+use rand::{RngExt, SeedableRng};
 
 /// One prism on the table.
 #[derive(Debug, Clone)]
@@ -79,7 +79,7 @@ pub fn render(
     let (w, h) = (640, 480);
     let mut img = Mat::new_rows_cols_with_default(h, w, core::CV_8UC1, Scalar::all(table))?;
     if noise > 0.0 {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
         let bytes = img.data_bytes_mut()?;
         for b in bytes.iter_mut() {
             let v = table + rng.random_range(-noise..=noise);

@@ -3,8 +3,8 @@
 //! fields, a foreign source port, a sequence reset), at a KRC cycle or a number of cycles after
 //! the arm first moved in command mode.
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
 use rt_config::{
     CorruptMode, FaultConfig, FaultKind, FaultKnob, FaultTrigger, MsrFieldName, QualityLevel,
 };
@@ -56,7 +56,7 @@ impl MsrFate {
 }
 
 /// The dice.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct FaultInjector {
     cfg: FaultConfig,
     rng: ChaCha8Rng,

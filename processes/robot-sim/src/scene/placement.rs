@@ -1,8 +1,8 @@
 //! Seeded random poses: non-overlapping (with `min_gap_m`), fully inside the camera's view from
 //! the start configuration unless `allow_border = true` (then only the centroid must be in view).
 
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use rand::rngs::ChaCha8Rng;
+use rand::{RngExt, SeedableRng};
 
 use super::{Placement, Pose2, Scene, ViewRegion, geom};
 

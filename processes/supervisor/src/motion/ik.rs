@@ -689,7 +689,7 @@ impl ArmIk {
 mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
-    use rand::{Rng, SeedableRng};
+    use rand::{Rng, RngExt, SeedableRng};
     use shared_types::kinematics::THESIS_START_Q_RAD;
 
     fn tool() -> Isometry3<f64> {
@@ -725,7 +725,7 @@ mod tests {
     #[test]
     fn round_trip_on_random_reachable_poses() {
         let ik = ArmIk::new(Lbr4::new(tool()));
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(7);
         let mut n = 0;
         for _ in 0..3000 {
             let q = random_q(&mut rng, &ik.margins());
@@ -770,7 +770,7 @@ mod tests {
     #[test]
     fn intervals_agree_with_dense_sampling() {
         let ik = ArmIk::new(Lbr4::new(tool()));
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(3);
         for _ in 0..200 {
             let q = random_q(&mut rng, &ik.margins());
             let pose = ik.arm().fk_tool(&q);

@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result};
 use nalgebra::Isometry3;
-use rand::{Rng, SeedableRng};
+use rand::{RngExt, SeedableRng};
 use rt_config::Config;
 use serde::Serialize;
 use shared_types::kinematics::{JOINTS, JointVector, Lbr4, Q_MAX_RAD, Q_MIN_RAD};
@@ -103,7 +103,7 @@ pub fn run(config: &Path, poses: usize, seed: u64) -> Result<IkBench> {
         shoulder_axis_m: 1e-3,
     };
     let ik = ArmIk::with_margins(arm, margins);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(seed);
     let dls = DlsSettings::default();
     let (mut cf, mut cfb, mut d0, mut d1) = (Acc::new(), Acc::new(), Acc::new(), Acc::new());
     let mut max_diff = 0.0_f64;
