@@ -557,7 +557,7 @@ mod tests {
     #[test]
     fn json_lines_are_waited_for_and_kept() {
         let mut c = ManagedChild::spawn(sh(
-            "echo not json; echo '{\"port\": 41}'; echo '{\"pty\": \"/dev/pts/9\"}'; sleep 5",
+            "echo not json; echo '{\"port\": 41}'; echo '{\"pty\": \"/dev/pts/9\"}'; exec sleep 5",
         ))
         .unwrap();
         assert_eq!(c.wait_json_u64("port", Duration::from_secs(5)).unwrap(), 41);
@@ -614,7 +614,7 @@ mod tests {
     #[test]
     fn restart_keeps_the_id_and_gives_a_new_process() {
         let mut g = ProcGroup::new();
-        let id = g.spawn(sh("echo '{\"up\": 1}'; sleep 30")).unwrap();
+        let id = g.spawn(sh("echo '{\"up\": 1}'; exec sleep 30")).unwrap();
         let first = g.get(id).pid();
         let second = g.restart(id).unwrap();
         assert_ne!(first, second);
