@@ -43,6 +43,10 @@ pub struct RunArgs {
     /// robot-sim's clock.
     #[arg(long, value_enum, default_value = "lockstep")]
     pub clock: Clock,
+    /// Lay the scenario's objects out at seeded random, non-overlapping poses in the start view
+    /// (robot-sim's `--layout-seed`): one layout per seed, the scenario's own poses ignored.
+    #[arg(long)]
+    pub seed: Option<u64>,
 }
 
 /// The grasp method (the supervisor's `--method`).
@@ -96,6 +100,14 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     if let Some(p) = &a.prefix {
         opts = opts.prefix(p.clone());
     }
+    let mut label = a.scenario.to_string_lossy().into_owned();
+    if let Some(seed) = a.seed {
+        opts = opts.extra_args(
+            CellProcess::RobotSim,
+            ["--layout-seed".to_string(), seed.to_string()],
+        );
+        label = format!("{label}, layout seed {seed}");
+    }
     eprintln!(
         "tidyarm-sim: starting the simulated cell in {}",
         out.display()
@@ -110,7 +122,7 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         "--out".into(),
         out.to_string_lossy().into_owned(),
         "--label".into(),
-        a.scenario.to_string_lossy().into_owned(),
+        label,
         "--method".into(),
         a.method.as_arg().into(),
         "--max-objects".into(),

@@ -958,7 +958,7 @@ pub fn install(
 ) -> anyhow::Result<()> {
     let cfg = ctx.config;
     let scene = match ctx.scenario {
-        Some(p) => crate::render::load_scene(cfg, p)?,
+        Some(p) => crate::render::load_scene_with_layout(cfg, p, ctx.layout_seed)?,
         None => Scene::from_toml_str(
             "[scene]\nseed = 0\n",
             std::path::Path::new("<empty>"),

@@ -67,6 +67,11 @@ pub struct RunArgs {
     /// Scenario file (scene, objects) for the cell plug-ins.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// Put the scenario's objects at seeded random, non-overlapping poses inside the start view
+    /// (as `[scene] random_poses` does, with this seed instead of `[scene] seed`; given poses are
+    /// ignored).
+    #[arg(long, requires = "scenario")]
+    pub layout_seed: Option<u64>,
     /// Clock mode (default: `sim.clock` of the config).
     #[arg(long, value_enum)]
     pub clock: Option<ClockArg>,
@@ -213,6 +218,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         &plugins::PluginContext {
             config: &cfg,
             scenario: args.scenario.as_deref(),
+            layout_seed: args.layout_seed,
         },
         &mut hooks,
     )?;

@@ -10,6 +10,8 @@ pub struct PluginContext<'a> {
     pub config: &'a rt_config::Config,
     /// `--scenario`, if given.
     pub scenario: Option<&'a std::path::Path>,
+    /// `--layout-seed`: the scenario's objects at poses drawn from this seed.
+    pub layout_seed: Option<u64>,
 }
 
 /// Installs every plug-in.

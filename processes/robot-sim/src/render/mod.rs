@@ -906,6 +906,22 @@ pub fn load_scene(cfg: &rt_config::Config, path: &Path) -> Result<Scene, crate::
     Scene::load(path, &load_options(cfg))
 }
 
+/// [`load_scene`] with every object at a pose drawn from `layout_seed` (`None`: the scenario's
+/// own poses or seed).
+pub fn load_scene_with_layout(
+    cfg: &rt_config::Config,
+    path: &Path,
+    layout_seed: Option<u64>,
+) -> Result<Scene, crate::scene::SceneError> {
+    Scene::load(
+        path,
+        &crate::scene::LoadOptions {
+            layout_seed,
+            ..load_options(cfg)
+        },
+    )
+}
+
 /// [`load_scene`] from the scenario's text (`path` names it in errors).
 pub fn load_scene_text(
     cfg: &rt_config::Config,
@@ -922,5 +938,6 @@ fn load_options(cfg: &rt_config::Config) -> crate::scene::LoadOptions {
         datasets_root: cfg.paths.datasets.as_ref().map(|_| cfg.datasets_root()),
         default_table_albedo: cfg.cell.table.albedo,
         view: Some(view_region(&setup, &cam)),
+        layout_seed: None,
     }
 }

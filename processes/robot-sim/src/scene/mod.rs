@@ -363,6 +363,9 @@ pub struct LoadOptions {
     pub default_table_albedo: f64,
     /// The camera's view for `random_poses`; `None` = a ±0.15 × ±0.11 m box around the table origin.
     pub view: Option<ViewRegion>,
+    /// A seeded random layout: every object's pose is drawn from this seed (as `random_poses`
+    /// draws them), the scenario's poses and `[scene] seed` are ignored.
+    pub layout_seed: Option<u64>,
 }
 
 impl Default for LoadOptions {
@@ -371,6 +374,7 @@ impl Default for LoadOptions {
             datasets_root: None,
             default_table_albedo: 0.7,
             view: None,
+            layout_seed: None,
         }
     }
 }
@@ -625,13 +629,17 @@ impl Scene {
                 });
             }
         }
+        if opts.layout_seed.is_some() {
+            objects.iter_mut().for_each(|o| o.pose_given = false);
+        }
+        let random_poses = s.random_poses || opts.layout_seed.is_some();
         let missing: Vec<usize> = objects
             .iter()
             .enumerate()
             .filter(|(_, o)| !o.pose_given)
             .map(|(i, _)| i)
             .collect();
-        if !missing.is_empty() && !s.random_poses {
+        if !missing.is_empty() && !random_poses {
             return Err(SceneError::Invalid {
                 file,
                 key: format!("object[{}].pose", missing[0]),
@@ -641,18 +649,18 @@ impl Scene {
         }
         let mut scene = Scene {
             source: path.to_path_buf(),
-            seed: s.seed,
+            seed: opts.layout_seed.unwrap_or(s.seed),
             description: s.description,
             table_texture,
             table_albedo,
             light,
             effects,
-            random_poses: s.random_poses,
+            random_poses,
             allow_border: s.allow_border,
             min_gap_m,
             objects,
         };
-        if s.random_poses {
+        if random_poses {
             placement::place_random(&mut scene, opts.view.as_ref()).map_err(|reason| {
                 SceneError::Placement {
                     file: file.clone(),

@@ -232,6 +232,41 @@ mod tests {
     }
 
     #[test]
+    fn a_layout_seed_replaces_the_given_poses_and_the_scene_seed() {
+        let mut t = "[scene]\nseed = 3\n".to_string();
+        for i in 0..6 {
+            t += &format!(
+                "[[object]]\nname = \"b{i}\"\nshape = {{ kind = \"box\", size_m = [0.08, 0.03] }}\nheight_m = 0.02\nmass_kg = 0.05\npose = {{ x_m = 0.0, y_m = {}, yaw_rad = 0.0 }}\n",
+                f64::from(i) * 0.035 - 0.09
+            );
+        }
+        let given = Scene::from_toml_str(&t, Path::new("g.toml"), &LoadOptions::default()).unwrap();
+        let load = |seed| {
+            let opts = LoadOptions {
+                layout_seed: Some(seed),
+                ..LoadOptions::default()
+            };
+            Scene::from_toml_str(&t, Path::new("g.toml"), &opts).unwrap()
+        };
+        let (a, b, c) = (load(3), load(3), load(4));
+        assert!(a.random_poses && a.seed == 3 && c.seed == 4);
+        let poses = |s: &Scene| s.objects.iter().map(|o| o.pose).collect::<Vec<_>>();
+        assert_eq!(poses(&a), poses(&b), "a layout seed draws one layout");
+        assert_ne!(poses(&a), poses(&c));
+        assert_ne!(poses(&a), poses(&given), "the given poses are not kept");
+        // the same layout as a random_poses scenario with that seed
+        assert_eq!(poses(&a), poses(&scene(3)));
+        for (i, o) in a.objects.iter().enumerate() {
+            for q in &a.objects[i + 1..] {
+                assert!(
+                    super::geom::ring_distance(&o.polygon_table(), &q.polygon_table())
+                        >= a.min_gap_m
+                );
+            }
+        }
+    }
+
+    #[test]
     fn touching_objects_touch_and_border_objects_cross_the_view() {
         let mut t = "[scene]\nseed = 5\nrandom_poses = true\nmin_gap_m = 0.01\n".to_string();
         for (i, p) in ["free", "touching", "border", "touching"]
