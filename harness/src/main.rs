@@ -36,16 +36,14 @@ enum Cmd {
     Showcase(tidyarm_harness::motion::showcase::DemoOptions),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
+    // The final error once, in words and with its exit code (no backtrace for an operator's
+    // mistake, even with RUST_BACKTRACE set).
+    rt_config::lifecycle::run_main("tidyarm-sim", run)
+}
+
+fn run() -> anyhow::Result<()> {
     let cli: Cli = rt_config::cli::parse();
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .init();
     match cli.cmd {
         Cmd::Cell(a) => tidyarm_harness::cell::cli::run(&a),
         Cmd::FaultMatrix(a) => {
