@@ -316,6 +316,12 @@ pub struct CellReport {
     pub wall_s: f64,
     /// The cell's folder (logs, trace, reports).
     pub dir: String,
+    /// Runs of the cell: a run that faulted before its fault was injected (a precondition, not
+    /// a result: on a loaded non-RT host the KRC can drop command mode on missed answers) is
+    /// run again, up to `--tries`; the earlier runs' folders are kept as `<dir>.try<N>`.
+    pub tries: u32,
+    /// Why each earlier run did not count.
+    pub earlier_tries: Vec<String>,
 }
 
 /// Options of `tidyarm-sim fault-matrix`.
@@ -339,6 +345,54 @@ pub struct MatrixArgs {
     /// Wall-time limit of one cell, s.
     #[arg(long, default_value_t = 300.0)]
     pub cell_timeout_s: f64,
+    /// Runs of a cell whose run faulted before the fault was injected, at most.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=10))]
+    pub tries: u32,
+}
+
+/// The run faulted, or never got to the moment of the fault, before anything was injected (on a
+/// loaded machine the KRC can leave command mode on missed answers): nothing about the fault, so
+/// the cell runs again.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub(crate) struct FaultedBeforeInjection(pub(crate) String);
+
+/// Runs a cell, again while it faults before its fault is injected (at most `a.tries` runs),
+/// keeping the earlier runs' folders.
+fn run_with_tries(
+    a: &MatrixArgs,
+    out: &Path,
+    spec: &AnyCell,
+    base: u64,
+) -> (Result<CellReport>, Vec<String>) {
+    let mut earlier = Vec::new();
+    loop {
+        let r = spec.run(a, out, base);
+        match r {
+            Err(e)
+                if e.downcast_ref::<FaultedBeforeInjection>().is_some()
+                    && (earlier.len() as u32) + 1 < a.tries =>
+            {
+                let dir = spec.dir(out);
+                let kept = PathBuf::from(format!("{}.try{}", dir.display(), earlier.len() + 1));
+                let _ = std::fs::remove_dir_all(&kept);
+                if let Err(re) = std::fs::rename(&dir, &kept) {
+                    tracing::warn!(
+                        "unable to keep {} as {}: {re}",
+                        dir.display(),
+                        kept.display()
+                    );
+                }
+                eprintln!(
+                    "fault-matrix: {:<40} again   ({e:#}; kept in {})",
+                    spec.name(),
+                    kept.display()
+                );
+                earlier.push(format!("{e:#}"));
+            }
+            r => return (r, earlier),
+        }
+    }
 }
 
 /// `"schema"` of fault-matrix.json.
@@ -423,7 +477,8 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
                         base_ls
                     };
                     let t0 = Instant::now();
-                    let r = spec.run(a, &out, base).unwrap_or_else(|e| CellReport {
+                    let (r, earlier) = run_with_tries(a, &out, &spec, base);
+                    let mut r = r.unwrap_or_else(|e| CellReport {
                         name: spec.name(),
                         fault: spec.fault(),
                         target: spec.target(),
@@ -444,7 +499,12 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
                         objects_lost: 0,
                         wall_s: t0.elapsed().as_secs_f64(),
                         dir: spec.dir(&out).display().to_string(),
+                        tries: 1,
+                        earlier_tries: Vec::new(),
                     });
+                    r.tries = earlier.len() as u32 + 1;
+                    r.earlier_tries = earlier;
+                    r.wall_s = t0.elapsed().as_secs_f64();
                     eprintln!(
                         "fault-matrix: {:<40} {} ({:.0} s) {}",
                         spec.name(),
@@ -899,11 +959,12 @@ fn run_cell(
             ));
         }
         Ok(Reached::FaultedFirst) => {
-            return Err(anyhow!(
+            return Err(FaultedBeforeInjection(format!(
                 "the run faulted before the fault was injected ({}); see {}",
                 op.last_error(),
                 dir.display()
-            ));
+            ))
+            .into());
         }
         Ok(Reached::Never) => {
             return Err(anyhow!(
@@ -1007,6 +1068,8 @@ fn run_cell(
         objects_lost: lost.len(),
         wall_s: 0.0,
         dir: dir.display().to_string(),
+        tries: 1,
+        earlier_tries: Vec::new(),
     };
     let qdd = cfg.limits.qdd_max_radps2;
     let stop = measure::stop_after(&trace, fault_ns);
@@ -1171,9 +1234,10 @@ fn markdown(r: &MatrixReport) -> String {
     let _ = writeln!(s, "# Fault matrix\n");
     let _ = writeln!(
         s,
-        "**{} of {} cells survived**; unsafe motions {}; objects lost {}; baseline missed answers {}; wall time {:.0} s.\n",
+        "**{} of {} cells survived**; {} cell(s) ran more than once (an earlier run faulted before its fault was injected); unsafe motions {}; objects lost {}; baseline missed answers {}; wall time {:.0} s.\n",
         r.survived,
         r.cells.len(),
+        r.cells.iter().filter(|c| c.tries > 1).count(),
         r.unsafe_motions,
         r.objects_lost,
         r.baseline_missed,
@@ -1182,19 +1246,23 @@ fn markdown(r: &MatrixReport) -> String {
     let _ = writeln!(s, "{}\n", r.provenance.markdown_line());
     let _ = writeln!(
         s,
-        "| fault | target | phase | clock | survived | stop [mm] | d_max [mm] | peak decel / limit | missed (baseline) | ledger before → after | lost | observed |"
+        "| fault | target | phase | clock | survived | runs | stop [mm] | d_max [mm] | peak decel / limit | missed (baseline) | ledger before → after | lost | observed |"
     );
-    let _ = writeln!(s, "|---|---|---|---|---|---:|---:|---:|---:|---|---:|---|");
+    let _ = writeln!(
+        s,
+        "|---|---|---|---|---|---:|---:|---:|---:|---:|---|---:|---|"
+    );
     let mm = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{:.1}", v * 1e3));
     for c in &r.cells {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} → {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} → {} | {} | {} |",
             c.fault,
             c.target,
             c.phase,
             c.clock,
             if c.survived { "yes" } else { "**no**" },
+            c.tries,
             mm(c.stop_distance_m),
             mm(c.stop_bound_m),
             c.peak_decel_ratio
@@ -1204,7 +1272,16 @@ fn markdown(r: &MatrixReport) -> String {
             c.ledger_before,
             c.ledger_after,
             c.objects_lost,
-            c.observed.replace('|', "/")
+            if c.earlier_tries.is_empty() {
+                c.observed.replace('|', "/")
+            } else {
+                format!(
+                    "{} (earlier runs did not count: {})",
+                    c.observed,
+                    c.earlier_tries.join("; ")
+                )
+                .replace('|', "/")
+            }
         );
     }
     s
@@ -1257,6 +1334,8 @@ mod tests {
             objects_lost: 0,
             wall_s: 20.0,
             dir: "cells/sigkill-planner-grasping".into(),
+            tries: 2,
+            earlier_tries: vec!["the run faulted before the fault was injected (x)".into()],
         };
         let report = MatrixReport {
             schema: SCHEMA,
@@ -1290,6 +1369,12 @@ mod tests {
             assert!(json.get(k).is_some(), "fault-matrix.json lacks {k}");
         }
         assert_eq!(json["cells"][0]["name"], "sigkill/planner/grasping");
+        assert_eq!(json["cells"][0]["tries"], 2);
+        assert!(
+            md.contains("| yes | 2 |")
+                && md.contains("earlier runs did not count: the run faulted"),
+            "{md}"
+        );
         assert_eq!(
             md.lines().filter(|l| l.starts_with("Provenance: ")).count(),
             1,

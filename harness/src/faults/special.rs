@@ -31,7 +31,8 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use super::{
-    CellReport, MatrixArgs, NotIdle, Operator, Reached, Supervised, Target, measure, missed_answers,
+    CellReport, FaultedBeforeInjection, MatrixArgs, NotIdle, Operator, Reached, Supervised, Target,
+    measure, missed_answers,
 };
 use crate::cell::{CellProcess, Clock, SimCell, SimCellOptions};
 
@@ -352,24 +353,10 @@ fn open_failures(log: &Path) -> Vec<String> {
         .collect()
 }
 
-/// The run faulted, or never got to the moment of the fault, before anything was injected (on a
-/// loaded machine the supervisor's lease can expire on its own): nothing about the fault.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-struct NotReached(String);
-
-/// Runs one special cell; one that faulted before its fault was injected runs once more (and
-/// says so).
+/// Runs one special cell (the matrix runs it again when it faults before its fault is
+/// injected: [`FaultedBeforeInjection`]).
 pub fn run(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> Result<CellReport> {
-    match run_once(a, out, spec, baseline_missed) {
-        Err(e) if e.downcast_ref::<NotReached>().is_some() => {
-            tracing::warn!("fault matrix: {}: {e:#}; running it again", spec.name());
-            let mut r = run_once(a, out, spec, baseline_missed)?;
-            r.observed = format!("second attempt (the first: {e}); {}", r.observed);
-            Ok(r)
-        }
-        r => r,
-    }
+    run_once(a, out, spec, baseline_missed)
 }
 
 fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> Result<CellReport> {
@@ -411,7 +398,7 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
             ));
         }
         Ok(Reached::Never | Reached::FaultedFirst) => {
-            return Err(NotReached(format!(
+            return Err(FaultedBeforeInjection(format!(
                 "the run never reached {state} unfaulted (last state {}, {}); see {}",
                 op.state_name(),
                 op.last_error(),
@@ -516,6 +503,8 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
         objects_lost: lost.len(),
         wall_s: 0.0,
         dir: dir.display().to_string(),
+        tries: 1,
+        earlier_tries: Vec::new(),
     };
     let stop_names = || {
         stops
