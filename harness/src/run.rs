@@ -81,7 +81,21 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     // The planner writes this run's grasp overlays here.
     let overlays = out.join("overlays");
     let _ = std::fs::remove_dir_all(&overlays);
-    let _ = std::fs::remove_file(out.join("report.json"));
+    // The last run's report becomes the one this run's time per phase is compared with.
+    let previous_report = out.join("previous-report.json");
+    let compare_with = match std::fs::rename(out.join("report.json"), &previous_report) {
+        Ok(()) => Some(previous_report),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
+        Err(e) => {
+            return Err(e).with_context(|| {
+                format!(
+                    "unable to keep the last report {} as {}",
+                    out.join("report.json").display(),
+                    previous_report.display()
+                )
+            });
+        }
+    };
     // SAFETY: the handler only stores to an atomic.
     unsafe {
         libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
@@ -130,6 +144,10 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     ];
     if a.single_frame {
         args.push("--single-frame".into());
+    }
+    if let Some(p) = &compare_with {
+        args.push("--compare-with".into());
+        args.push(p.to_string_lossy().into_owned());
     }
     let spec = cell
         .participant("supervisor", "supervisor")

@@ -61,6 +61,10 @@ struct AppArgs {
     /// Seconds to wait for the servo's first state and for command mode.
     #[arg(long, default_value_t = 60.0)]
     attach_timeout_s: f64,
+    /// A previous run's report.json: the report shows the time per phase against it (`serve`
+    /// compares each later run with the one before).
+    #[arg(long)]
+    compare_with: Option<PathBuf>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -165,6 +169,7 @@ fn service_options(app: AppArgs, out: PathBuf, mode: Mode, label: String) -> Ser
         stereo: !app.single_frame,
         label,
         attach_timeout: Duration::from_secs_f64(app.attach_timeout_s.max(0.1)),
+        compare_with: app.compare_with,
     }
 }
 

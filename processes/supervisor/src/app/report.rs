@@ -1,13 +1,15 @@
 //! The run report of `supervisor run`: per object what was planned and what happened,
-//! the state machine's phases on the robot-time axis, and pictures (run timeline, tray layout,
-//! TCP speed).
+//! the state machine's phases on the robot-time axis, the tray as the set packer planned it
+//! beside the tray as placed, the time per phase against a previous run, and pictures (run
+//! timeline, tray plan and layout, time per phase, TCP speed).
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow};
 use rt_config::Config;
 use serde::Serialize;
 use shared_types::grasp::{GraspCandidate, GraspResponse};
 use shared_types::place::PlaceResponse;
 use shared_types::provenance::Provenance;
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
 
@@ -175,6 +177,155 @@ pub struct RunReport {
     pub failures: std::collections::BTreeMap<String, u32>,
     pub objects: Vec<ObjectRow>,
     pub phases: Vec<Phase>,
+    /// Robot time per phase name summed over the run, s.
+    pub phase_totals: BTreeMap<String, f64>,
+    /// The run compared with (`supervisor run --compare-with`, or a service's run before).
+    pub previous: Option<PreviousRun>,
+    /// The set packer's plan at the run's first placement (null if nothing was placed).
+    pub tray_plan: Option<TrayPlan>,
+}
+
+/// One slot of a [`TrayPlan`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlannedSlot {
+    /// Position in the pick order (0 = the object picked when the plan was made).
+    pub pick: u32,
+    /// The box on the tray (tray frame, minimum corner and size after the turn), m.
+    pub slot_m: [f64; 4],
+    /// Turned by 90°.
+    pub rotated: bool,
+}
+
+/// The tray as the set packer planned it (look-once): the slot of the object picked then and
+/// the slots it left for the other objects in view with a planned grasp.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrayPlan {
+    /// The attempt (index into `objects`) whose placement request made the plan.
+    pub attempt: usize,
+    /// Objects the plan was made for: the gripped one and the others in view.
+    pub objects: usize,
+    /// How many of them the plan puts on the tray.
+    pub planned: usize,
+    /// Whether that count is proved the most that fit under the clearance model.
+    pub proved: bool,
+    /// Area of the largest box that could still go on the tray after the plan, m².
+    pub free_piece_m2: f64,
+    /// The planned slots in pick order.
+    pub slots: Vec<PlannedSlot>,
+    /// Boxes already on the tray when it was planned (tray frame x, y, w, h), m.
+    pub on_tray_before_m: Vec<[f64; 4]>,
+}
+
+impl TrayPlan {
+    /// The plan in a `Placed` answer of the planner (`None` for any other status).
+    pub fn from_answer(attempt: usize, p: &PlaceResponse, on_tray: &[LedgerEntry]) -> Option<Self> {
+        if p.status() != Some(shared_types::place::PlaceStatus::Placed) {
+            return None;
+        }
+        let mut slots = vec![PlannedSlot {
+            pick: 0,
+            slot_m: [p.x_m, p.y_m, p.w_m, p.h_m],
+            rotated: p.rotated != 0,
+        }];
+        let n_set = (p.n_set as usize).min(p.set.len());
+        slots.extend(
+            p.set[..n_set]
+                .iter()
+                .filter(|s| s.placed != 0)
+                .map(|s| PlannedSlot {
+                    pick: s.pick,
+                    slot_m: [s.x_m, s.y_m, s.w_m, s.h_m],
+                    rotated: s.rotated != 0,
+                }),
+        );
+        slots.sort_by_key(|s| s.pick);
+        Some(Self {
+            attempt,
+            objects: 1 + n_set,
+            planned: slots.len(),
+            proved: p.set_proved != 0,
+            free_piece_m2: p.set_piece_m2,
+            slots,
+            on_tray_before_m: on_tray
+                .iter()
+                .map(|e| [e.x_m, e.y_m, e.w_m, e.h_m])
+                .collect(),
+        })
+    }
+}
+
+/// Robot time per phase name summed over `phases`, s.
+pub fn phase_totals(phases: &[Phase]) -> BTreeMap<String, f64> {
+    let mut t = BTreeMap::new();
+    for p in phases {
+        *t.entry(p.name.clone()).or_insert(0.0) += p.end_s - p.start_s;
+    }
+    t
+}
+
+/// A previous run's time per phase, read from its report.json.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PreviousRun {
+    /// Where it came from (the file, or the service's run folder).
+    pub source: String,
+    /// Its `scenario` label.
+    pub scenario: String,
+    pub total_robot_s: f64,
+    pub placed: usize,
+    pub phase_totals: BTreeMap<String, f64>,
+}
+
+impl PreviousRun {
+    /// Reads a report.json; errors name the file and the key.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| {
+            format!(
+                "unable to read the previous run's report {}",
+                path.display()
+            )
+        })?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
+        Self::from_json(&v, &path.display().to_string())
+    }
+
+    /// The comparison figures of a report's JSON (`phases[].name`, `start_s`, `end_s`,
+    /// `total_robot_s`, `placed`, `scenario`).
+    pub fn from_json(v: &serde_json::Value, source: &str) -> Result<Self> {
+        let num = |v: &serde_json::Value, key: &str| {
+            v.get(key)
+                .and_then(serde_json::Value::as_f64)
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| anyhow!("{source}: key `{key}` is missing or not a finite number"))
+        };
+        let phases = v
+            .get("phases")
+            .and_then(serde_json::Value::as_array)
+            .ok_or_else(|| anyhow!("{source}: key `phases` is missing or not a list"))?;
+        let mut phase_totals = BTreeMap::new();
+        for (i, p) in phases.iter().enumerate() {
+            let name = p
+                .get("name")
+                .and_then(serde_json::Value::as_str)
+                .ok_or_else(|| {
+                    anyhow!("{source}: key `phases[{i}].name` is missing or not text")
+                })?;
+            let d = num(p, "end_s").map_err(|e| anyhow!("{e} (in phases[{i}])"))?
+                - num(p, "start_s").map_err(|e| anyhow!("{e} (in phases[{i}])"))?;
+            *phase_totals.entry(name.to_string()).or_insert(0.0) += d;
+        }
+        Ok(Self {
+            source: source.to_string(),
+            scenario: v
+                .get("scenario")
+                .and_then(serde_json::Value::as_str)
+                .unwrap_or_default()
+                .to_string(),
+            total_robot_s: num(v, "total_robot_s")?,
+            placed: num(v, "placed")? as usize,
+            phase_totals,
+        })
+    }
 }
 
 impl RunReport {
@@ -223,11 +374,21 @@ impl RunReport {
             run_end: r.end.clone(),
             failures,
             objects: r.rows.clone(),
+            phase_totals: phase_totals(&r.phases),
             phases: r.phases.clone(),
+            previous: None,
+            tray_plan: r.tray_plan.clone(),
         }
     }
 
-    /// Writes report.json, report.md, timeline.svg, tray.svg and tcp_speed.svg.
+    /// The same report compared with a previous run's time per phase.
+    pub fn compared_with(mut self, previous: Option<PreviousRun>) -> Self {
+        self.previous = previous;
+        self
+    }
+
+    /// Writes report.json, report.md, timeline.svg, tray.svg (as planned beside as placed),
+    /// phases.svg (time per phase, against the previous run) and tcp_speed.svg.
     pub fn write(
         &self,
         out: &Path,
@@ -239,7 +400,11 @@ impl RunReport {
             .context("writing report.json")?;
         std::fs::write(out.join("report.md"), self.markdown()).context("writing report.md")?;
         plotkit::save(out.join("timeline.svg"), &self.timeline_svg())?;
-        plotkit::save(out.join("tray.svg"), &tray_svg(cfg, placed))?;
+        plotkit::save(
+            out.join("tray.svg"),
+            &tray_svg(cfg, placed, &self.objects, self.tray_plan.as_ref()),
+        )?;
+        plotkit::save(out.join("phases.svg"), &self.phases_svg())?;
         let step = (samples.len() / 4000).max(1);
         let speed =
             plotkit::LinePlot::new("TCP speed over the run", "robot time [s]", "speed [m/s]")
@@ -331,11 +496,135 @@ impl RunReport {
                 p.wall_ms
             );
         }
+        self.phase_totals_markdown(&mut s);
+        self.tray_plan_markdown(&mut s);
         let _ = writeln!(
             s,
-            "\nPictures: `timeline.svg` (phases over robot time), `tray.svg` (the tray as packed), `tcp_speed.svg`, and per attempt the planner's grasp overlay in `overlays/` (thesis colours: red regions, green common segment, pink midpoint, light-blue min-area box)."
+            "\nPictures: `timeline.svg` (phases over robot time), `tray.svg` (the tray as the set packer planned it beside the tray as placed), `phases.svg` (time per phase against the previous run), `tcp_speed.svg`, and per attempt the planner's grasp overlay in `overlays/` (thesis colours: red regions, green common segment, pink midpoint, light-blue min-area box)."
         );
         s
+    }
+
+    /// The phase names of this run and the previous one, this run's first.
+    fn phase_names(&self) -> Vec<String> {
+        let mut names: Vec<String> = Vec::new();
+        for p in &self.phases {
+            if !names.contains(&p.name) {
+                names.push(p.name.clone());
+            }
+        }
+        if let Some(prev) = &self.previous {
+            for n in prev.phase_totals.keys() {
+                if !names.contains(n) {
+                    names.push(n.clone());
+                }
+            }
+        }
+        names
+    }
+
+    fn phase_totals_markdown(&self, s: &mut String) {
+        let _ = writeln!(s, "\n## Time per phase, summed over the run (robot time)\n");
+        let this = |n: &str| self.phase_totals.get(n).copied().unwrap_or(0.0);
+        match &self.previous {
+            Some(prev) => {
+                let _ = writeln!(
+                    s,
+                    "Against the previous run `{}` ({}: {} placed, {:.2} s).\n",
+                    prev.source, prev.scenario, prev.placed, prev.total_robot_s
+                );
+                let _ = writeln!(
+                    s,
+                    "| phase | this run [s] | previous run [s] | change [s] |"
+                );
+                let _ = writeln!(s, "|---|---:|---:|---:|");
+                for n in self.phase_names() {
+                    let before = prev.phase_totals.get(&n).copied().unwrap_or(0.0);
+                    let _ = writeln!(
+                        s,
+                        "| {n} | {:.2} | {before:.2} | {:+.2} |",
+                        this(&n),
+                        this(&n) - before
+                    );
+                }
+                let _ = writeln!(
+                    s,
+                    "| **whole run** | {:.2} | {:.2} | {:+.2} |",
+                    self.total_robot_s,
+                    prev.total_robot_s,
+                    self.total_robot_s - prev.total_robot_s
+                );
+            }
+            None => {
+                let _ = writeln!(s, "No previous run to compare with (`--compare-with`).\n");
+                let _ = writeln!(s, "| phase | this run [s] |");
+                let _ = writeln!(s, "|---|---:|");
+                for n in self.phase_names() {
+                    let _ = writeln!(s, "| {n} | {:.2} |", this(&n));
+                }
+            }
+        }
+    }
+
+    fn tray_plan_markdown(&self, s: &mut String) {
+        let _ = writeln!(s, "\n## Tray as planned and as placed\n");
+        let Some(plan) = &self.tray_plan else {
+            let _ = writeln!(s, "Nothing was planned on the tray.");
+            return;
+        };
+        let _ = writeln!(
+            s,
+            "At attempt {} the set packer planned the tray for {} object(s) in view: {} on the tray ({}), largest free piece left {:.0} mm²; {} box(es) were on the tray before. {} placed in the run.\n",
+            plan.attempt + 1,
+            plan.objects,
+            plan.planned,
+            if plan.proved {
+                "proved the most that fit"
+            } else {
+                "not proved the most"
+            },
+            plan.free_piece_m2 * 1e6,
+            plan.on_tray_before_m.len(),
+            self.placed
+        );
+        let _ = writeln!(s, "| pick | planned slot x, y, w, h [mm] |");
+        let _ = writeln!(s, "|---:|---|");
+        for sl in &plan.slots {
+            let _ = writeln!(
+                s,
+                "| {} | {:.0}, {:.0}, {:.0}, {:.0}{} |",
+                sl.pick + 1,
+                sl.slot_m[0] * 1e3,
+                sl.slot_m[1] * 1e3,
+                sl.slot_m[2] * 1e3,
+                sl.slot_m[3] * 1e3,
+                if sl.rotated { " (turned)" } else { "" }
+            );
+        }
+    }
+
+    fn phases_svg(&self) -> String {
+        let names = self.phase_names();
+        let this: Vec<f64> = names
+            .iter()
+            .map(|n| self.phase_totals.get(n).copied().unwrap_or(0.0))
+            .collect();
+        let mut chart = plotkit::BarChart::new(
+            "Robot time per phase, summed over the run",
+            "robot time [s]",
+            names.clone(),
+        )
+        .series("this run", this);
+        if let Some(prev) = &self.previous {
+            chart = chart.series(
+                &format!("previous run ({})", prev.source),
+                names
+                    .iter()
+                    .map(|n| prev.phase_totals.get(n).copied().unwrap_or(0.0))
+                    .collect(),
+            );
+        }
+        chart.to_svg()
     }
 
     fn timeline_svg(&self) -> String {
@@ -412,30 +701,81 @@ impl RunReport {
     }
 }
 
-/// The tray as packed: every box the ledger placed, numbered in placement order.
-fn tray_svg(cfg: &Config, placed: &[LedgerEntry]) -> String {
+/// Gap between the two trays of the picture, m.
+const TRAY_PANEL_GAP_M: f64 = 0.06;
+
+/// The tray as the set packer planned it (left: slots in pick order, boxes already on the tray
+/// grey) beside the tray as packed (right: every box the ledger placed, labelled with its
+/// attempt, red = the jaws at the placement).
+fn tray_svg(
+    cfg: &Config,
+    placed: &[LedgerEntry],
+    rows: &[ObjectRow],
+    plan: Option<&TrayPlan>,
+) -> String {
     let [w, h] = cfg.cell.tray.size_m;
+    let dx = w + TRAY_PANEL_GAP_M;
     let mut d = plotkit::Drawing::new(
-        "Tray as packed: boxes in placement order, red = the jaws at the placement",
+        "Tray as planned (left: pick order) and as placed (right: attempt; red = the jaws)",
         -0.01,
         -0.01,
-        w + 0.01,
-        h + 0.01,
+        dx + w + 0.01,
+        h + 0.03,
         2500.0,
     );
     d.rect((0.0, 0.0), (w, h), "#f4f1ea", "#555", None);
-    for (k, e) in placed.iter().enumerate() {
+    d.rect((dx, 0.0), (w, h), "#f4f1ea", "#555", None);
+    match plan {
+        Some(plan) => {
+            d.text(
+                0.0,
+                h + 0.012,
+                &format!(
+                    "as planned at attempt {}: {} of {} in view{}",
+                    plan.attempt + 1,
+                    plan.planned,
+                    plan.objects,
+                    if plan.proved { " (proved most)" } else { "" }
+                ),
+            );
+            for b in &plan.on_tray_before_m {
+                d.rect((b[0], b[1]), (b[2], b[3]), "#d9d9d9", "#737373", None);
+            }
+            for sl in &plan.slots {
+                d.rect(
+                    (sl.slot_m[0], sl.slot_m[1]),
+                    (sl.slot_m[2], sl.slot_m[3]),
+                    "#c7e9c0",
+                    "#238b45",
+                    Some(&format!("pick {}", sl.pick + 1)),
+                );
+            }
+        }
+        None => {
+            d.text(0.0, h + 0.012, "as planned: nothing planned");
+        }
+    }
+    d.text(
+        dx,
+        h + 0.012,
+        &format!("as placed: {} box(es)", placed.len()),
+    );
+    for e in placed {
+        let label = rows
+            .iter()
+            .find(|r| r.ledger_id == Some(e.id))
+            .map_or_else(|| "earlier".to_string(), |r| format!("#{}", r.index + 1));
         d.rect(
-            (e.x_m, e.y_m),
+            (dx + e.x_m, e.y_m),
             (e.w_m, e.h_m),
             "#9ecae1",
             "#08519c",
-            Some(&format!("{}", k + 1)),
+            Some(&label),
         );
         // The jaws at the placement (TCP in the tray frame), along their closing direction.
         let tcp = cfg.cell.tray.t_base_tray.isometry().inverse()
             * nalgebra::Point3::new(e.place_pose[0], e.place_pose[1], e.place_pose[2]);
-        let (cx, cy) = (tcp.x, tcp.y);
+        let (cx, cy) = (dx + tcp.x, tcp.y);
         let half = 0.5 * e.grip_width_m + 0.005;
         let pts = if e.grip_axis == 0 {
             [(cx - half, cy), (cx + half, cy)]
@@ -445,4 +785,79 @@ fn tray_svg(cfg: &Config, placed: &[LedgerEntry]) -> String {
         d.polyline(&pts, "#d62828", false);
     }
     d.to_svg()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shared_types::place::{PICK_NONE, PlaceStatus, SetSlot};
+
+    fn slot(x_m: f64, placed: bool, pick: u32) -> SetSlot {
+        SetSlot {
+            x_m,
+            y_m: 0.01,
+            w_m: 0.03,
+            h_m: 0.1,
+            placed: placed.into(),
+            rotated: 0,
+            grip_axis: 0,
+            pick: if placed { pick } else { PICK_NONE },
+        }
+    }
+
+    #[test]
+    fn a_set_answer_becomes_a_plan_in_pick_order_without_the_boxes_left_out() {
+        let mut p = PlaceResponse {
+            status: PlaceStatus::Placed as u32,
+            x_m: 0.2,
+            w_m: 0.04,
+            h_m: 0.12,
+            n_set: 3,
+            n_set_placed: 2,
+            set_piece_m2: 1.5e-3,
+            ..PlaceResponse::default()
+        };
+        p.set[0] = slot(0.1, true, 2);
+        p.set[1] = slot(0.0, false, 0);
+        p.set[2] = slot(0.05, true, 1);
+        let plan = TrayPlan::from_answer(3, &p, &[]).unwrap();
+        assert_eq!((plan.attempt, plan.objects, plan.planned), (3, 4, 3));
+        assert!(!plan.proved);
+        let order: Vec<(u32, f64)> = plan.slots.iter().map(|s| (s.pick, s.slot_m[0])).collect();
+        assert_eq!(order, vec![(0, 0.2), (1, 0.05), (2, 0.1)]);
+        p.status = PlaceStatus::TrayFull as u32;
+        assert_eq!(TrayPlan::from_answer(3, &p, &[]), None);
+    }
+
+    #[test]
+    fn a_previous_report_is_read_by_phase_name_and_a_bad_one_names_its_key() {
+        let v = serde_json::json!({
+            "scenario": "s", "total_robot_s": 10.0, "placed": 2,
+            "phases": [
+                {"name": "approach", "start_s": 0.0, "end_s": 1.5},
+                {"name": "look", "start_s": 1.5, "end_s": 2.0},
+                {"name": "approach", "start_s": 2.0, "end_s": 3.0}
+            ]
+        });
+        let p = PreviousRun::from_json(&v, "old.json").unwrap();
+        assert_eq!(p.phase_totals["approach"], 2.5);
+        assert_eq!(p.phase_totals["look"], 0.5);
+        assert_eq!((p.placed, p.total_robot_s), (2, 10.0));
+        let mut bad = v.clone();
+        bad["phases"][1]["end_s"] = serde_json::json!("soon");
+        let e = PreviousRun::from_json(&bad, "old.json")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("old.json") && e.contains("end_s") && e.contains("phases[1]"),
+            "{e}"
+        );
+        let e = PreviousRun::from_json(&serde_json::json!({}), "x.json")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.json: key `phases`"), "{e}");
+        let dir = std::env::temp_dir().join(format!("tidyarm-prev-{}", std::process::id()));
+        let e = PreviousRun::load(&dir.join("missing.json")).unwrap_err();
+        assert!(format!("{e:#}").contains("missing.json"), "{e:#}");
+    }
 }

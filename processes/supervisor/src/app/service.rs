@@ -31,7 +31,7 @@ use super::cell::{CellCamera, CellEvents, CellGripper, CellMotion, CellPlanner};
 use super::ledger::Ledger;
 use super::machine::{Machine, RunEnd, RunRecord, Settings, StateKind, Timeouts};
 use super::ports::Io;
-use super::report::RunReport;
+use super::report::{PreviousRun, RunReport};
 use super::task::Task;
 
 /// The grasp method the planner is asked for.
@@ -92,6 +92,9 @@ pub struct ServiceOptions {
     pub label: String,
     /// How long to wait (wall) for the servo's first state and for command mode.
     pub attach_timeout: Duration,
+    /// A previous run's report.json whose time per phase the (first) report is compared with;
+    /// a service compares each later run with the one before.
+    pub compare_with: Option<PathBuf>,
 }
 
 /// SIGTERM/SIGINT seen.
@@ -131,6 +134,11 @@ const STATUS_PERIOD: Duration = Duration::from_millis(100);
 /// Attaches to the running cell and runs the service until it ends.
 pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Result<ServiceEnd> {
     let cfg = Config::load(&opts.config)?;
+    let mut previous = opts
+        .compare_with
+        .as_deref()
+        .map(PreviousRun::load)
+        .transpose()?;
     install_signal_handlers();
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("unable to create the report folder {}", opts.out.display()))?;
@@ -378,9 +386,17 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 &cfg,
                 opts,
                 &rec,
-                wall0.elapsed().as_secs_f64(),
-                attached_at,
+                ReportTimes {
+                    wall_s: wall0.elapsed().as_secs_f64(),
+                    attached_at,
+                },
+                previous.take(),
             )?;
+            previous = PreviousRun::from_json(&json, &dir.display().to_string())
+                .inspect_err(|e| {
+                    tracing::warn!("the next run is not compared with this one: {e:#}")
+                })
+                .ok();
             let now = io.motion.state().map_or(0, |s| s.robot_time_ns);
             io.events.emit(
                 event_kind::REPORT,
@@ -423,8 +439,11 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                     &cfg,
                     opts,
                     &rec,
-                    wall0.elapsed().as_secs_f64(),
-                    attached_at,
+                    ReportTimes {
+                        wall_s: wall0.elapsed().as_secs_f64(),
+                        attached_at,
+                    },
+                    previous.take(),
                 )?;
                 end.last_run = Some(rec.end.clone());
                 end.report = Some(json);
@@ -470,17 +489,31 @@ fn publish_status(
     *last = Some(s);
 }
 
+/// When a run's report is written: the wall time since the processes started and when the
+/// supervisor attached.
+struct ReportTimes {
+    wall_s: f64,
+    attached_at: SystemTime,
+}
+
 fn write_report(
     dir: &Path,
     cfg: &Config,
     opts: &ServiceOptions,
     rec: &RunRecord,
-    wall_s: f64,
-    attached_at: SystemTime,
+    times: ReportTimes,
+    previous: Option<PreviousRun>,
 ) -> Result<serde_json::Value> {
     std::fs::create_dir_all(dir).with_context(|| format!("unable to create {}", dir.display()))?;
-    let provenance = Provenance::new(attached_at, Some(cfg.effective_sha256()));
-    let report = RunReport::new(&opts.label, opts.method.name(), rec, wall_s, provenance);
+    let provenance = Provenance::new(times.attached_at, Some(cfg.effective_sha256()));
+    let report = RunReport::new(
+        &opts.label,
+        opts.method.name(),
+        rec,
+        times.wall_s,
+        provenance,
+    )
+    .compared_with(previous);
     report.write(dir, &rec.samples, cfg, &rec.placed_history)?;
     tracing::info!(
         "run {}: {} placed, {} handed over, {} left on the tray, {:.1} s robot time; report in {}",

@@ -641,6 +641,7 @@ impl Machine {
         self.run += 1;
         self.t0_ns = self.now_ns;
         self.rows.clear();
+        self.tray_plan = None;
         self.phases.clear();
         self.samples.clear();
         self.look = Look::default();
@@ -719,6 +720,7 @@ impl Machine {
             speed_overrides: self.last_stats.1.saturating_sub(o0),
             left_on_tray: self.ledger.entries().len(),
             placed_history: self.ledger.replay().placed_history.clone(),
+            tray_plan: self.tray_plan.clone(),
         })
     }
 }

@@ -95,7 +95,7 @@ use std::time::Instant;
 
 use super::ledger::{Ledger, LedgerEntry, Removal};
 use super::ports::{Io, JawsEnd, MotionProgress, PlannerFailure};
-use super::report::{AttemptOutcome, ObjectRow, Phase, PhaseKind};
+use super::report::{AttemptOutcome, ObjectRow, Phase, PhaseKind, TrayPlan};
 use super::task::{
     Carry, Choice, LET_GO_GAP_M, PlaceModel, RELEASE_GAP_M, TRAY_JAW_GAPS_M, Task,
     other_place_models, place_model, pose_to7,
@@ -618,6 +618,8 @@ pub struct Machine {
     run: u32,
     t0_ns: u64,
     rows: Vec<ObjectRow>,
+    /// The set packer's plan at this run's first placement (for the report).
+    tray_plan: Option<TrayPlan>,
     look: Look,
     attempt: Option<Attempt>,
     unpack: Option<Unpacking>,
@@ -673,6 +675,8 @@ pub struct RunRecord {
     pub left_on_tray: usize,
     /// Every placement of the ledger (for the tray picture).
     pub placed_history: Vec<LedgerEntry>,
+    /// The set packer's plan at the run's first placement.
+    pub tray_plan: Option<TrayPlan>,
 }
 
 impl Machine {
@@ -696,6 +700,7 @@ impl Machine {
             run: 0,
             t0_ns: 0,
             rows: Vec::new(),
+            tray_plan: None,
             look: Look::default(),
             attempt: None,
             unpack: None,

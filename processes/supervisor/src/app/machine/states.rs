@@ -1047,6 +1047,9 @@ impl Machine {
         );
         r.overlay = format!("overlays/grasp-{}.png", plan.request_id);
         self.rows.push(r);
+        if self.tray_plan.is_none() {
+            self.tray_plan = TrayPlan::from_answer(row, &p, self.ledger.entries());
+        }
         self.attempt = Some(Attempt {
             row,
             choice,

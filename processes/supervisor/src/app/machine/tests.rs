@@ -473,6 +473,23 @@ impl World {
         let c = self.tray * Point3::new(p.x_m + 0.5 * p.w_m, p.y_m + 0.5 * p.h_m, 0.0);
         let pose = crate::motion::sequence::down_pose(&Isometry3::identity(), c.coords, 0.0);
         p.place_pose = pose_to7(&pose);
+        // A set request: the others get the next slots in the row, in pick order after it.
+        let n_set = self.place_requests.last().map_or(0, |r| r.1);
+        p.n_set = n_set;
+        p.n_set_placed = n_set;
+        p.set_proved = 1;
+        for k in 0..n_set as usize {
+            p.set[k] = shared_types::place::SetSlot {
+                x_m: 0.02 + 0.06 * (i + 1 + k) as f64,
+                y_m: 0.02,
+                w_m: 0.04,
+                h_m: 0.12,
+                placed: 1,
+                rotated: 0,
+                grip_axis: 0,
+                pick: k as u32 + 1,
+            };
+        }
         p
     }
 }
@@ -1351,6 +1368,57 @@ fn the_slot_of_the_chosen_object_is_planned_with_the_others_in_view() {
         w.place_requests.last(),
         Some(&(shared_types::place::PLACE_KIND_ONE, 0))
     );
+}
+
+#[test]
+fn the_report_shows_the_tray_as_planned_beside_as_placed_and_the_phases_against_the_run_before() {
+    let mut r = Rig::new("plan", vec![block(0.0, 0.0), block(0.08, 0.06)]);
+    r.cmd(K::Start).unwrap();
+    assert_eq!(r.settle(400.0), StateKind::Done);
+    let rec = r.m.take_report().unwrap();
+    // The plan is the first placement's: its slot, then the one it left for the other object.
+    let plan = rec.tray_plan.clone().expect("a tray plan");
+    assert_eq!((plan.attempt, plan.objects, plan.planned), (0, 2, 2));
+    assert!(plan.proved && plan.on_tray_before_m.is_empty());
+    assert_eq!(
+        plan.slots.iter().map(|s| s.pick).collect::<Vec<_>>(),
+        vec![0, 1]
+    );
+    assert_eq!(plan.slots[0].slot_m, rec.rows[0].slot_m);
+    assert!((plan.slots[1].slot_m[0] - 0.08).abs() < 1e-12);
+
+    let cfg = repo_config();
+    let report = |previous| {
+        crate::app::report::RunReport::new("test", "improved", &rec, 1.0, cfg.provenance())
+            .compared_with(previous)
+    };
+    let first = report(None);
+    let total: f64 = first.phase_totals.values().sum();
+    let spans: f64 = rec.phases.iter().map(|p| p.end_s - p.start_s).sum();
+    assert!((total - spans).abs() < 1e-9 && total > 0.0);
+    let before = crate::app::report::PreviousRun::from_json(
+        &serde_json::to_value(&first).unwrap(),
+        "run-001",
+    )
+    .unwrap();
+    assert_eq!(before.phase_totals, first.phase_totals);
+    assert_eq!(before.placed, 2);
+    report(Some(before))
+        .write(&r.dir, &rec.samples, &cfg, &rec.placed_history)
+        .unwrap();
+    let md = std::fs::read_to_string(r.dir.join("report.md")).unwrap();
+    assert!(md.contains("Against the previous run `run-001`"), "{md}");
+    assert!(md.contains("| **whole run** |"), "{md}");
+    let tray = std::fs::read_to_string(r.dir.join("tray.svg")).unwrap();
+    for label in [">pick 1<", ">pick 2<", ">#1<", ">#2<"] {
+        assert!(tray.contains(label), "tray.svg lacks {label}");
+    }
+    let phases = std::fs::read_to_string(r.dir.join("phases.svg")).unwrap();
+    assert!(phases.contains("previous run (run-001)"));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(r.dir.join("report.json")).unwrap()).unwrap();
+    assert_eq!(json["tray_plan"]["planned"], 2);
+    assert_eq!(json["previous"]["source"], "run-001");
 }
 
 #[test]
