@@ -579,8 +579,8 @@ struct Operator {
     stops: Vec<(u64, u32)>,
     /// The servo faults seen in any state (OR).
     faults_seen: u32,
-    /// How often the supervisor entered `faulted`.
-    faulted_entries: usize,
+    /// Robot time of each entry of the supervisor into `faulted` (its status's), ns.
+    faulted_at_ns: Vec<u64>,
     /// Robot time since which the measured joints have been still (`None`: moving).
     still_since_ns: Option<u64>,
 }
@@ -641,7 +641,7 @@ impl Operator {
             next_id: 1,
             stops: Vec::new(),
             faults_seen: 0,
-            faulted_entries: 0,
+            faulted_at_ns: Vec::new(),
             still_since_ns: None,
         })
     }
@@ -651,7 +651,7 @@ impl Operator {
             let was_faulted = self.state_name() == "faulted";
             self.last_status = Some(*s.payload());
             if !was_faulted && self.state_name() == "faulted" {
-                self.faulted_entries += 1;
+                self.faulted_at_ns.push(s.payload().robot_time_ns);
             }
         }
         while let Ok(Some(s)) = self.states.receive() {

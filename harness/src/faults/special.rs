@@ -38,6 +38,9 @@ use crate::cell::{CellProcess, Clock, SimCell, SimCellOptions};
 
 /// How long after the fault a stop counts as its consequence, ns of robot time.
 const STOP_WINDOW_NS: u64 = 1_000_000_000;
+/// How much later than that a supervisor fault still counts as the fault's (the supervisor
+/// sees a stop in its next status and move poll), ns of robot time.
+const SUPERVISOR_REACTION_NS: u64 = 1_000_000_000;
 
 /// An FRI fault of robot-sim's simulated KRC.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -353,6 +356,15 @@ fn open_failures(log: &Path) -> Vec<String> {
         .collect()
 }
 
+/// The supervisor faults (robot times, ns) a fault at `fault_ns` caused: within the stop window
+/// and the supervisor's reaction after it; and the later ones (a monitor-mode drop that a loaded
+/// host causes seconds later is not the fault's).
+fn split_by_window(faulted_at_ns: &[u64], fault_ns: u64, period_ns: u64) -> (Vec<u64>, Vec<u64>) {
+    faulted_at_ns.iter().partition(|t| {
+        **t + period_ns >= fault_ns && **t <= fault_ns + STOP_WINDOW_NS + SUPERVISOR_REACTION_NS
+    })
+}
+
 /// Runs one special cell (the matrix runs it again when it faults before its fault is
 /// injected: [`FaultedBeforeInjection`]).
 pub fn run(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> Result<CellReport> {
@@ -411,7 +423,7 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
     let ledger_before = supervisor::app::ledger::Replay::read(&ledger_path)
         .map(|r| r.records)
         .unwrap_or(0);
-    let faulted_before = op.faulted_entries;
+    let faulted_before = op.faulted_at_ns.len();
     let stops_before = op.stops.len();
     let mut fault_mono_ns = robot_sim::krc::net::monotonic_ns();
     match spec {
@@ -458,7 +470,7 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
     let finished = super::operate_after(&mut op, deadline, &mut notes, pause, &mut |_| up);
     let last = op.last_status;
     let all_stops: Vec<(u64, u32)> = op.stops[stops_before..].to_vec();
-    let faulted_after = op.faulted_entries - faulted_before;
+    let faulted_at_ns: Vec<u64> = op.faulted_at_ns[faulted_before..].to_vec();
     sup.child.stop();
     drop(op);
     let _ = cell.exited();
@@ -506,6 +518,19 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
         tries: 1,
         earlier_tries: Vec::new(),
     };
+    let (caused, later) = split_by_window(&faulted_at_ns, fault_ns, period_ns);
+    let faulted_after = caused.len();
+    if !later.is_empty() {
+        notes.push(format!(
+            "{} supervisor fault(s) outside the fault's window, not counted (at {})",
+            later.len(),
+            later
+                .iter()
+                .map(|t| format!("{:.2} s", *t as f64 * 1e-9))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ));
+    }
     let stop_names = || {
         stops
             .iter()
@@ -761,6 +786,24 @@ fn flood(cell: &SimCell, op: &mut Operator) -> Result<(u64, u64)> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_supervisor_faults_in_the_faults_window_count_as_its_consequence() {
+        let s = 1_000_000_000;
+        let fault = 10 * s;
+        let period = 2_000_000;
+        let at = [
+            fault - 5 * s,
+            fault - period,
+            fault + s / 2,
+            fault + 2 * s,
+            fault + 2 * s + 1,
+            fault + 6 * s,
+        ];
+        let (caused, later) = split_by_window(&at, fault, period);
+        assert_eq!(caused, vec![fault - period, fault + s / 2, fault + 2 * s]);
+        assert_eq!(later, vec![fault - 5 * s, fault + 2 * s + 1, fault + 6 * s]);
+    }
 
     #[test]
     fn every_special_cell_has_its_own_name_and_the_issue_names_select_them() {
