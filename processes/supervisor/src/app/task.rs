@@ -155,7 +155,10 @@ impl Task {
         q: &JointVector,
         mut m: SequenceMove,
     ) -> Result<(PlannedMove, SequenceMove), PlanError> {
-        m.drop_coincident_waypoints(Some(&self.tcp(q)));
+        let here = self.tcp(q);
+        m.drop_coincident_waypoints(Some(&here));
+        // A straight line that passes near the A1 axis would fold the elbow past its limit.
+        self.geo.add_vias(&mut m, &here);
         if m.ends_at_start {
             m.request.end_psi = Some(self.start_psi);
         }
@@ -689,6 +692,31 @@ mod tests {
         // Excluded, or where a grasp failed: nothing left.
         assert!(task.choose(&r, &[1], &[]).is_none());
         assert!(task.choose(&r, &[], &[[0.005, 0.0]]).is_none());
+    }
+
+    #[test]
+    fn a_return_across_the_base_goes_around_it_and_keeps_its_labels() {
+        let task = Task::from_config(&repo_config()).unwrap();
+        let start = task.geo.start.translation.vector;
+        let r = start.x.hypot(start.y);
+        // From the start turned 120° about the A1 axis the straight line back passes at
+        // r·cos 60° from the axis, where the elbow folds past its limit.
+        let turn =
+            nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 120f64.to_radians());
+        let from = Isometry3::from_parts(
+            Translation3::from(turn * start),
+            turn * task.geo.start.rotation,
+        );
+        let mut m = task.to_start(&from, 0.02, false);
+        assert!(m.thesis_moves.is_empty());
+        let n = m.request.waypoints.len();
+        task.geo.add_vias(&mut m, &from);
+        assert_eq!(m.request.waypoints.len(), n + 1);
+        assert_eq!(m.request.labels.len(), n + 1);
+        let via = m.request.waypoints[n - 1].pose.translation.vector;
+        assert!(via.x.hypot(via.y) > 0.45 && via.x.hypot(via.y) > 0.6 * r);
+        assert_eq!(m.request.labels[n - 1], "back to start (around the base)");
+        assert_eq!(m.request.labels[n], "back to start");
     }
 
     #[test]

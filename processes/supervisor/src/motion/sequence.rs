@@ -235,12 +235,16 @@ impl SequenceGeometry {
             let b = m.request.waypoints[i].pose;
             if let Some(v) = self.around_base(&a, &b) {
                 m.request.waypoints.insert(i, v);
-                let label = m.request.labels.get(i).cloned().unwrap_or_default();
-                m.request
-                    .labels
-                    .insert(i + 1, format!("{label} (around the base)"));
-                let th = m.thesis_moves.get(i).cloned().unwrap_or_default();
-                m.thesis_moves.insert(i + 1, th);
+                // The via is on the way to waypoint i: it takes that leg's label and thesis
+                // numbers (moves without them, as `to start`, have none to keep aligned).
+                if let Some(label) = m.request.labels.get(i).cloned() {
+                    m.request
+                        .labels
+                        .insert(i, format!("{label} (around the base)"));
+                }
+                if let Some(th) = m.thesis_moves.get(i).cloned() {
+                    m.thesis_moves.insert(i, th);
+                }
                 if let Some(g) = m.request.guarded_from.as_mut()
                     && *g > i
                 {
