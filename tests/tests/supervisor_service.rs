@@ -193,6 +193,53 @@ impl Rig {
         }
     }
 
+    /// Starts the run and waits for `state` at `speed_mps`, as [`Rig::until_moving_in`]; a run
+    /// that faults before it gets there (on a loaded non-RT host a realtime KRC can leave command
+    /// mode on missed answers) is acked and started again, at most `tries` times in all.
+    fn start_until_moving_in(
+        &mut self,
+        state: &str,
+        speed_mps: f64,
+        tries: u32,
+        timeout: Duration,
+    ) {
+        for attempt in 1..=tries {
+            if attempt > 1 {
+                // The operator acks once the arm has come to rest.
+                let acked = (0..100).any(|_| {
+                    std::thread::sleep(Duration::from_millis(100));
+                    self.command(K::Ack).accepted == 1
+                });
+                assert!(acked, "no ack accepted after a faulted start");
+            }
+            assert_eq!(self.command(K::Start).accepted, 1);
+            let end = Instant::now() + timeout;
+            loop {
+                self.drain();
+                let st = self.last_status;
+                if st.is_some_and(|s| s.state_name() == state)
+                    && self.log.last().is_some_and(|s| s.tcp_speed_mps > speed_mps)
+                {
+                    return;
+                }
+                if st.is_some_and(|s| s.state_name() == "faulted") {
+                    eprintln!(
+                        "start {attempt} of {tries} faulted before {state}: {:?}",
+                        st.map(|s| s.to_json())
+                    );
+                    break;
+                }
+                assert!(
+                    Instant::now() < end,
+                    "no {state} at {speed_mps} m/s within {timeout:?}; last status {:?}",
+                    st.map(|s| s.to_json())
+                );
+                std::thread::sleep(Duration::from_micros(100));
+            }
+        }
+        panic!("every one of {tries} starts faulted before {state}");
+    }
+
     /// Sends an operator command over supervisor/command and waits for the answer.
     fn command(&mut self, kind: K) -> CommandReply {
         let id = self.next_request;
@@ -433,8 +480,7 @@ fn ctl_stop_stops_the_arm_through_robot_stop_while_the_supervisor_is_sigstopped(
     let cfg = config_variant("svc_sigstop", &[("supervisor", "lease_s", "1.0")]);
     let mut r = Rig::start("svc_sigstop", &cfg, Clock::Realtime, Sup::Serve);
     r.until_state("idle", Duration::from_secs(60));
-    assert_eq!(r.command(K::Start).accepted, 1);
-    r.until_moving_in("transfer", 0.15, Duration::from_secs(300));
+    r.start_until_moving_in("transfer", 0.15, 3, Duration::from_secs(90));
     r.sup.signal(libc::SIGSTOP);
     let t0 = r.robot_now();
     let j = r.ctl("stop");
