@@ -361,17 +361,23 @@ fn open_failures(log: &Path) -> Vec<String> {
 /// host causes seconds later is not the fault's).
 fn split_by_window(faulted_at_ns: &[u64], fault_ns: u64, period_ns: u64) -> (Vec<u64>, Vec<u64>) {
     faulted_at_ns.iter().partition(|t| {
-        **t + period_ns >= fault_ns && **t <= fault_ns + STOP_WINDOW_NS + SUPERVISOR_REACTION_NS
+        after_fault_within(
+            **t,
+            fault_ns,
+            period_ns,
+            STOP_WINDOW_NS + SUPERVISOR_REACTION_NS,
+        )
     })
+}
+
+/// Whether robot time `t` is at the fault (one cycle early counts) or at most `window_ns` after it.
+fn after_fault_within(t: u64, fault_ns: u64, period_ns: u64, window_ns: u64) -> bool {
+    t + period_ns >= fault_ns && t <= fault_ns + window_ns
 }
 
 /// Runs one special cell (the matrix runs it again when it faults before its fault is
 /// injected: [`FaultedBeforeInjection`]).
 pub fn run(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> Result<CellReport> {
-    run_once(a, out, spec, baseline_missed)
-}
-
-fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> Result<CellReport> {
     let wall0 = Instant::now();
     let dir = super::AnyCell::Special(spec).dir(out);
     let _ = std::fs::remove_dir_all(&dir);
@@ -490,8 +496,7 @@ fn run_once(a: &MatrixArgs, out: &Path, spec: Special, baseline_missed: u64) -> 
             let collision = matches!(spec, Special::Obstacle | Special::Hand);
             collision
                 || (*c != stop_cause::GUARD
-                    && *t + period_ns >= fault_ns
-                    && *t <= fault_ns + STOP_WINDOW_NS)
+                    && after_fault_within(*t, fault_ns, period_ns, STOP_WINDOW_NS))
         })
         .collect();
     let mut report = CellReport {
