@@ -148,6 +148,9 @@ pub struct Cell {
     /// jaws just opened around it, rising out): it cannot land on the top until it leaves the
     /// footprint or rises above the top.
     beside: Vec<bool>,
+    /// Fingertip height (table frame) at the last [`Self::update_on_top`]; +∞ without vertical
+    /// fingers. A finger only comes down onto a top it was above the cycle before.
+    prev_tip_z: f64,
 }
 
 fn yaw_of(r: &UnitQuaternion<f64>) -> f64 {
@@ -186,6 +189,7 @@ impl Cell {
             pushing: vec![false; n],
             on_top: vec![false; n],
             beside: vec![false; n],
+            prev_tip_z: f64::INFINITY,
         }
     }
 
@@ -599,10 +603,13 @@ impl Cell {
         Some(([rect(1.0), rect(-1.0)], t_table_tool.translation.z))
     }
 
-    /// Tracks which objects a finger stands on (came down from above onto the top).
+    /// Tracks which objects a finger stands on (came down from above onto the top) and which
+    /// it is beside (entered the footprint below the top: from beside it, rising out of it, or
+    /// sideways — as a retreat's first millimetres may drift into a neighbour on the tray).
     fn update_on_top(&mut self) {
         let t = self.t_table_tool();
         let fingers = self.finger_rects(&t);
+        let tips_z = fingers.as_ref().map_or(f64::INFINITY, |(_, z)| *z);
         for i in 0..self.scene.objects.len() {
             let resting = matches!(self.places[i], Place::Table | Place::Tray);
             let (overlapping, tip_z) = match (&fingers, resting) {
@@ -613,12 +620,15 @@ impl Cell {
                 _ => (false, f64::INFINITY),
             };
             let top = self.base_z(self.places[i]) + self.scene.objects[i].height_m;
-            let below = tip_z < top - 0.005;
+            // Down onto the top: standing on it, above it, or within the first millimetres
+            // below it having been above it the cycle before.
+            let came_down =
+                self.on_top[i] || tip_z >= top || (self.prev_tip_z >= top && tip_z >= top - 0.005);
             self.beside[i] =
-                overlapping && !self.on_top[i] && tip_z <= top && (self.beside[i] || below);
-            self.on_top[i] =
-                overlapping && !self.beside[i] && (self.on_top[i] || tip_z >= top - 0.005);
+                overlapping && !self.on_top[i] && tip_z <= top && (self.beside[i] || !came_down);
+            self.on_top[i] = overlapping && !self.beside[i] && came_down;
         }
+        self.prev_tip_z = tips_z;
     }
 
     /// Fingers (and the held object) below an object's top push it sideways.

@@ -423,3 +423,32 @@ fn fingers_rising_from_beside_an_object_do_not_land_on_its_top() {
     assert_eq!(force_at(&mut c, 0.03, -0.1), 0.0);
     assert!(force_at(&mut c, 0.019, 0.0) > 1.0);
 }
+
+#[test]
+fn fingers_moving_sideways_into_an_object_near_its_top_push_it_rather_than_stand_on_it() {
+    // A retreat's first millimetres after a release can drift sideways into a neighbour on the
+    // tray: a finger entering its footprint 3 mm below its top meets its side, not its top (the
+    // old 5 mm grace for a finger coming down read it as a 4 mm deep top contact, 200 N).
+    let mut c = cell(Placing::AllAtOnce);
+    let across = std::f64::consts::FRAC_PI_2;
+    c.gripper.opening_m = 0.012;
+    // The block: x in ±50 mm, y in ±10 mm, top at 20 mm; the fingers at y = ±6 mm and beyond.
+    let tip_z = 0.017;
+    let mut peak: f64 = 0.0;
+    let mut entered = false;
+    for k in 0..=80 {
+        let pose = tool(0.12 - 0.001 * k as f64, 0.0, tip_z, across);
+        c.t_base_tool = pose;
+        c.update_on_top();
+        entered |= c.beside[0];
+        let mut f = Vector3::zeros();
+        c.wrenches(&pose, &Vector3::zeros(), &mut |w| f += w.force_n);
+        peak = peak.max(f.z);
+    }
+    assert!(entered, "the fingers never reached the block");
+    assert!(
+        peak < 1e-9,
+        "a finger moving sideways stood on the top with {peak} N"
+    );
+    assert!(!c.on_top[0]);
+}
