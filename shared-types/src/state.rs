@@ -453,6 +453,24 @@ impl RobotState {
     pub fn stop_cause_name(&self) -> &'static str {
         stop_cause::name(self.stop_cause)
     }
+    /// What tripped the contact monitor, for an operator: `"external TCP force 41.2 N at (0.512,
+    /// -0.130, 0.254) m"` or `"external torque of joint A4 12.5 Nm at …"`; None without a
+    /// collision stop.
+    pub fn collision_description(&self) -> Option<String> {
+        let [x, y, z] = self.collision_tcp_pos_m;
+        let what = match self.collision_kind {
+            collision_kind::TCP_FORCE => {
+                format!("external TCP force {:.1} N", self.collision_value)
+            }
+            collision_kind::JOINT_TORQUE => format!(
+                "external torque of joint A{} {:.1} Nm",
+                self.collision_joint + 1,
+                self.collision_value
+            ),
+            _ => return None,
+        };
+        Some(format!("{what} at ({x:.3}, {y:.3}, {z:.3}) m"))
+    }
     /// snake_case name of `result`.
     pub fn result_name(&self) -> &'static str {
         match self.result {

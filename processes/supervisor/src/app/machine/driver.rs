@@ -784,8 +784,9 @@ fn poll_move(mv: &mut MoveRun, io: &mut Io<'_>, now: u64) -> Result<Option<Outco
                 Failure::ServoFault
             },
             format!(
-                "the servo stopped move {:?} (stop cause {cause})",
-                mv.planned.name
+                "the servo stopped move {:?} ({})",
+                mv.planned.name,
+                stop_detail(cause, io.motion.state().as_ref())
             ),
         )),
         MotionProgress::Rejected { reason } => Some(Outcome::MoveFailed(
@@ -795,8 +796,9 @@ fn poll_move(mv: &mut MoveRun, io: &mut Io<'_>, now: u64) -> Result<Option<Outco
         MotionProgress::Aborted { cause } => Some(Outcome::MoveFailed(
             Failure::ServoFault,
             format!(
-                "the servo aborted move {:?} (stop cause {cause})",
-                mv.planned.name
+                "the servo aborted move {:?} ({})",
+                mv.planned.name,
+                stop_detail(cause, io.motion.state().as_ref())
             ),
         )),
     };
@@ -804,6 +806,19 @@ fn poll_move(mv: &mut MoveRun, io: &mut Io<'_>, now: u64) -> Result<Option<Outco
         io.motion.forget();
     }
     Ok(ended)
+}
+
+/// `"stop cause 12, collision: external TCP force 41.2 N at (…) m"`: the code (which scripts
+/// and the fault matrix read), its name, and for a contact stop what tripped it.
+fn stop_detail(cause: u32, st: Option<&RobotState>) -> String {
+    let mut s = format!("stop cause {cause}, {}", stop_cause::name(cause));
+    if cause == stop_cause::COLLISION
+        && let Some(what) = st.and_then(RobotState::collision_description)
+    {
+        s.push_str(": ");
+        s.push_str(&what);
+    }
+    s
 }
 
 /// The current joints for planning: the servo's command (where it holds the arm), else the
