@@ -706,7 +706,8 @@ impl MotionClient {
         self.received.clear();
         let before = self.latest.map(|s| s.robot_time_ns);
         let now = before.unwrap_or(0);
-        if self.clock.is_some() {
+        let lockstep = self.clock.as_ref().is_some_and(ClockParticipant::driven);
+        if lockstep {
             self.settle_lockstep_delivery();
         }
         if let Some(c) = self.clock.as_mut() {
@@ -728,8 +729,11 @@ impl MotionClient {
             if fresh || waited >= max_wait {
                 break fresh;
             }
-            // The next state is typically a fraction of a millisecond away: spin politely first.
-            if waited < Duration::from_millis(1) {
+            // In lockstep the next state is a fraction of a millisecond of wall time away and
+            // every cycle waits for this client, so it spins politely first. On a real clock
+            // the next state comes one FRI period after the last one: yielding in a loop for it
+            // would take most of a core from the cell for nothing.
+            if lockstep && waited < Duration::from_millis(1) {
                 std::thread::yield_now();
             } else {
                 std::thread::sleep(Duration::from_micros(100));

@@ -392,6 +392,13 @@ impl ClockParticipant {
     pub fn id(&self) -> u64 {
         self.id
     }
+    /// Something drives robot time by these flags: `sim/clock` has a subscriber (a lockstep
+    /// simulator). False on a real cell and under a simulator on the realtime clock, where the
+    /// flags are read by nobody.
+    pub fn driven(&self) -> bool {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        self._service.dynamic_config().number_of_subscribers() > 0
+    }
 }
 
 impl Drop for ClockParticipant {

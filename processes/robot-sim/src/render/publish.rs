@@ -72,6 +72,8 @@ pub struct SimCameraOptions {
     /// Exposure time: frames rendered while the camera moves get a motion-blur line of the
     /// image motion during this time.
     pub exposure_s: f64,
+    /// Render worker threads (0 = all cores).
+    pub render_threads: usize,
 }
 
 impl Default for SimCameraOptions {
@@ -82,6 +84,7 @@ impl Default for SimCameraOptions {
             clock_index: Some(900),
             still_tolerance_rad: 1e-5,
             exposure_s: 0.02,
+            render_threads: 0,
         }
     }
 }
@@ -214,7 +217,7 @@ impl SimFramePublisher {
                 &RenderOptions {
                     frame_seed: self.seq + 1,
                     effects: Some(fx),
-                    ..Default::default()
+                    threads: self.opts.render_threads,
                 },
             );
             self.renders += 1;
@@ -279,9 +282,18 @@ pub fn scene_fingerprint(scene: &Scene) -> u64 {
 pub fn worker(ctx: crate::krc::world::WorkerContext) -> Result<()> {
     let ipc = shared_types::ipc::IpcSetup::from_cli(Some(&ctx.ipc_prefix), None).config()?;
     let node = shared_types::ipc::create_node(&ipc, "robot-sim-camera")?;
+    let lockstep = ctx.clock == rt_config::ClockMode::Lockstep;
+    if !lockstep {
+        yield_to_the_cell_under_test();
+    }
     let opts = SimCameraOptions {
-        clock_index: (ctx.clock == rt_config::ClockMode::Lockstep).then_some(900),
+        clock_index: lockstep.then_some(900),
         rate_hz: ctx.config.sim.camera_rate_hz,
+        // In lockstep robot time waits for the picture, so all cores render it; on the realtime
+        // clock a real camera costs the host nothing, and a renderer on every core would take
+        // the CPU from the processes under test (the servo's helpers, the supervisor, the
+        // planner): one core at most.
+        render_threads: if lockstep { 0 } else { 1 },
         ..SimCameraOptions::default()
     };
     let mut p = SimFramePublisher::new(&node, &ctx.config, opts)?;
@@ -320,6 +332,23 @@ pub fn worker(ctx: crate::krc::world::WorkerContext) -> Result<()> {
         last_t = Some(snap.robot_time_ns);
     }
     Ok(())
+}
+
+/// The renderer thread runs at the lowest CPU share (nice 19; Linux niceness is per thread):
+/// the simulated camera is the simulator's own cost, not the cell's, so it waits for everybody
+/// else. Best effort: a failure leaves the thread at its inherited niceness.
+fn yield_to_the_cell_under_test() {
+    // SAFETY: gettid and setpriority take no pointers; `who` is this thread's id.
+    let r = unsafe {
+        let tid = libc::gettid() as libc::id_t;
+        libc::setpriority(libc::PRIO_PROCESS, tid, 19)
+    };
+    if r != 0 {
+        tracing::warn!(
+            "robot-sim camera: unable to lower the renderer's priority: {}",
+            std::io::Error::last_os_error()
+        );
+    }
 }
 
 /// Start the simulator's camera thread: it creates its own node (ports are `!Send`), and
