@@ -386,6 +386,21 @@ impl Planner {
             }
             break;
         }
+        // Where the joints swing fast along the path (the elbow or A1 swivelling while the TCP
+        // creeps, near a singular pose or across a repaired stretch of ψ), one grid step would
+        // hide the swing from the timing and the knots would overshoot the servo's limits.
+        let (grid_s, q_grid, psi_grid) = refine_grid(
+            &grid_s,
+            &q_grid,
+            &psi_grid,
+            |s| {
+                let fam = self.ik.family(&path.pose(s), self.gc).ok()?;
+                let psi = prof.at(s);
+                let q = fam.joints(psi);
+                (fam.margin(&q) >= 0.0).then_some((q, psi))
+            },
+            MAX_GRID_STEP_RAD,
+        );
         // Collision along the path.
         let mut cell = self.cell.clone();
         if let Some(span) = req.finger_half_span_m {
@@ -401,8 +416,15 @@ impl Planner {
                     cause,
                 })?;
         }
-        // Derivatives by central differences of the closed form.
-        let h = 1e-4;
+        // Derivatives by central differences of the closed form, over a quarter of the local
+        // grid step where the grid was refined (within the rounding limit of the second one).
+        let h_at = |i: usize| -> f64 {
+            let before = i
+                .checked_sub(1)
+                .map_or(f64::INFINITY, |k| grid_s[i] - grid_s[k]);
+            let after = grid_s.get(i + 1).map_or(f64::INFINITY, |n| n - grid_s[i]);
+            (0.25 * before.min(after)).clamp(1e-5, 1e-4)
+        };
         let q_at = |s: f64| -> Result<JointVector, PlanError> {
             let fam = self
                 .ik
@@ -412,6 +434,7 @@ impl Planner {
         };
         let mut grid = Vec::with_capacity(grid_s.len());
         for (i, &s) in grid_s.iter().enumerate() {
+            let h = h_at(i);
             let qm = q_at(s - h)?;
             let qp = q_at(s + h)?;
             let q = q_grid[i];
@@ -539,6 +562,58 @@ impl Planner {
     }
 }
 
+/// Largest joint change between neighbouring grid points, rad, [`refine_grid`] aims for. Above
+/// what a 4 mm grid step sees in ordinary moves (a pure turn of the jaws moves A7 0.04 rad a
+/// step), so only swings the grid would hide are refined.
+pub const MAX_GRID_STEP_RAD: f64 = 0.05;
+
+/// Halvings of one grid step at most (4 mm / 2¹² ≈ 1 µm).
+const MAX_REFINE_DEPTH: u32 = 12;
+
+/// Inserts grid points (path parameter, joints, arm angle from `at`) between neighbours whose
+/// joints differ by more than `max_step_rad`, halving the step until they do not (at most
+/// [`MAX_REFINE_DEPTH`] times). Where `at` has no feasible point (None) the step stays as it is.
+/// The given points are all kept, in order.
+pub fn refine_grid(
+    s: &[f64],
+    q: &[JointVector],
+    psi: &[f64],
+    mut at: impl FnMut(f64) -> Option<(JointVector, f64)>,
+    max_step_rad: f64,
+) -> (Vec<f64>, Vec<JointVector>, Vec<f64>) {
+    let step = |a: &JointVector, b: &JointVector| {
+        (0..JOINTS).map(|j| (a[j] - b[j]).abs()).fold(0.0, f64::max)
+    };
+    let (mut out_s, mut out_q, mut out_psi) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..s.len() {
+        // Depth-first between the last point kept and grid point i.
+        let mut pending = vec![(s[i], q[i], psi[i], 0u32)];
+        while let Some((sb, qb, pb, depth)) = pending.pop() {
+            let mid = match (out_s.last(), out_q.last()) {
+                (Some(&sa), Some(qa))
+                    if step(qa, &qb) > max_step_rad && depth < MAX_REFINE_DEPTH =>
+                {
+                    let sm = 0.5 * (sa + sb);
+                    at(sm).map(|(qm, pm)| (sm, qm, pm))
+                }
+                _ => None,
+            };
+            match mid {
+                Some((sm, qm, pm)) => {
+                    pending.push((sb, qb, pb, depth + 1));
+                    pending.push((sm, qm, pm, depth + 1));
+                }
+                None => {
+                    out_s.push(sb);
+                    out_q.push(qb);
+                    out_psi.push(pb);
+                }
+            }
+        }
+    }
+    (out_s, out_q, out_psi)
+}
+
 fn rejected(name: &str, command: usize, r: &Rejection) -> PlanError {
     PlanError::Rejected {
         name: name.to_string(),
@@ -590,6 +665,50 @@ mod tests {
 
     fn cfg() -> Config {
         Config::from_toml_str("", std::path::Path::new("<defaults>")).expect("default config")
+    }
+
+    #[test]
+    fn a_fast_joint_swing_between_grid_points_is_refined_to_the_step_and_keeps_the_grid() {
+        // One joint swings 0.9 rad within about 2 mm of path (as A1 near its axis): a 4 mm grid
+        // sees it as one jump.
+        let q_of = |s: f64| -> JointVector {
+            let mut q = [0.1; JOINTS];
+            q[0] = -0.45 * ((s - 0.0102) / 0.0005).tanh();
+            q
+        };
+        let s: Vec<f64> = (0..=5).map(|i| 0.004 * i as f64).collect();
+        let q: Vec<JointVector> = s.iter().map(|&x| q_of(x)).collect();
+        let psi = vec![0.0; s.len()];
+        let mut calls = 0;
+        let (rs, rq, rpsi) = refine_grid(
+            &s,
+            &q,
+            &psi,
+            |x| {
+                calls += 1;
+                Some((q_of(x), 0.0))
+            },
+            MAX_GRID_STEP_RAD,
+        );
+        assert!(rs.windows(2).all(|w| w[1] > w[0]), "not increasing: {rs:?}");
+        assert!(s.iter().all(|x| rs.contains(x)), "a grid point was dropped");
+        assert_eq!((rq.len(), rpsi.len()), (rs.len(), rs.len()));
+        for (k, w) in rq.windows(2).enumerate() {
+            let d = (w[1][0] - w[0][0]).abs();
+            assert!(d <= MAX_GRID_STEP_RAD + 1e-12, "step {k}: {d} rad");
+        }
+        for (x, qx) in rs.iter().zip(&rq) {
+            assert_eq!(*qx, q_of(*x));
+        }
+        // Only the steep stretch was refined: about 0.9 / 0.05 points, not the whole path.
+        assert!(
+            rs.len() > 6 + 18 && rs.len() < 100,
+            "{} points, {calls} calls",
+            rs.len()
+        );
+        // Where no feasible point exists, the step stays as it was.
+        let (ns, _, _) = refine_grid(&s, &q, &psi, |_| None, MAX_GRID_STEP_RAD);
+        assert_eq!(ns, s);
     }
 
     proptest! {
