@@ -339,9 +339,14 @@ pub struct MatrixArgs {
     /// Only cells whose `fault/target/phase` name contains one of these (comma-separated).
     #[arg(long, value_delimiter = ',')]
     pub only: Vec<String>,
-    /// Cells run at once.
+    /// Lockstep cells run at once.
     #[arg(long, default_value_t = 2)]
     pub jobs: usize,
+    /// Realtime-clocked cells run at once, after the lockstep ones and never beside one. They
+    /// measure missed answers, and on a non-RT host each one's KRC and servo need the machine:
+    /// two at a time on 2 cores doubled the answer latency's p99 and left KRCs in monitor mode.
+    #[arg(long, default_value_t = 1)]
+    pub realtime_jobs: usize,
     /// Wall-time limit of one cell, s.
     #[arg(long, default_value_t = 300.0)]
     pub cell_timeout_s: f64,
@@ -441,9 +446,10 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
     let need_rt = cells.iter().any(|c| c.clock() == Clock::Realtime);
     let need_ls = cells.iter().any(|c| c.clock() == Clock::Lockstep);
     tracing::info!(
-        "fault matrix: {} cell(s), {} at a time",
+        "fault matrix: {} cell(s): lockstep {} at a time, then realtime {} at a time",
         cells.len(),
-        a.jobs.max(1)
+        a.jobs.max(1),
+        a.realtime_jobs.max(1)
     );
     let baseline = |clock: Clock| -> Result<u64> {
         let r = run_baseline(a, &out, clock)?;
@@ -463,63 +469,17 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
     } else {
         0
     };
-    let queue = std::sync::Mutex::new(cells.clone().into_iter().enumerate().collect::<Vec<_>>());
     let results = std::sync::Mutex::new(Vec::<(usize, CellReport)>::new());
-    std::thread::scope(|s| {
-        for _ in 0..a.jobs.max(1) {
-            s.spawn(|| {
-                loop {
-                    let next = queue.lock().unwrap_or_else(|e| e.into_inner()).pop();
-                    let Some((i, spec)) = next else { break };
-                    let base = if spec.clock() == Clock::Realtime {
-                        base_rt
-                    } else {
-                        base_ls
-                    };
-                    let t0 = Instant::now();
-                    let (r, earlier) = run_with_tries(a, &out, &spec, base);
-                    let mut r = r.unwrap_or_else(|e| CellReport {
-                        name: spec.name(),
-                        fault: spec.fault(),
-                        target: spec.target(),
-                        phase: spec.phase(),
-                        clock: spec.clock().as_arg().into(),
-                        expected: spec.expected(),
-                        observed: format!("the cell could not run: {e:#}"),
-                        survived: false,
-                        fault_robot_time_s: None,
-                        speed_at_fault_mps: None,
-                        stop_distance_m: None,
-                        stop_bound_m: None,
-                        peak_decel_ratio: None,
-                        missed_answers: 0,
-                        baseline_missed: base,
-                        ledger_before: 0,
-                        ledger_after: 0,
-                        objects_lost: 0,
-                        wall_s: t0.elapsed().as_secs_f64(),
-                        dir: spec.dir(&out).display().to_string(),
-                        tries: 1,
-                        earlier_tries: Vec::new(),
-                    });
-                    r.tries = earlier.len() as u32 + 1;
-                    r.earlier_tries = earlier;
-                    r.wall_s = t0.elapsed().as_secs_f64();
-                    eprintln!(
-                        "fault-matrix: {:<40} {} ({:.0} s) {}",
-                        spec.name(),
-                        if r.survived { "survived" } else { "FAILED  " },
-                        r.wall_s,
-                        r.observed
-                    );
-                    results
-                        .lock()
-                        .unwrap_or_else(|e| e.into_inner())
-                        .push((i, r));
-                }
-            });
-        }
-    });
+    let indexed: Vec<(usize, AnyCell)> = cells.into_iter().enumerate().collect();
+    let (realtime, lockstep): (Vec<_>, Vec<_>) = indexed
+        .into_iter()
+        .partition(|(_, c)| c.clock() == Clock::Realtime);
+    for (batch, jobs, base) in [
+        (lockstep, a.jobs, base_ls),
+        (realtime, a.realtime_jobs, base_rt),
+    ] {
+        run_cells(a, &out, batch, jobs, base, &results);
+    }
     let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
     results.sort_by_key(|(i, _)| *i);
     let cells: Vec<CellReport> = results.into_iter().map(|(_, r)| r).collect();
@@ -544,6 +504,78 @@ pub fn run_matrix(a: &MatrixArgs) -> Result<MatrixReport> {
     };
     write_report(&out, &report)?;
     Ok(report)
+}
+
+/// Runs `cells` (index, spec) on `jobs` threads, each cell after the one before it on its
+/// thread, pushing (index, report) into `results`.
+fn run_cells(
+    a: &MatrixArgs,
+    out: &Path,
+    cells: Vec<(usize, AnyCell)>,
+    jobs: usize,
+    base: u64,
+    results: &std::sync::Mutex<Vec<(usize, CellReport)>>,
+) {
+    let mut cells = cells;
+    // Popped from the back: the first cell runs first.
+    cells.reverse();
+    let queue = std::sync::Mutex::new(cells);
+    std::thread::scope(|s| {
+        for _ in 0..jobs.max(1) {
+            s.spawn(|| {
+                loop {
+                    let next = queue.lock().unwrap_or_else(|e| e.into_inner()).pop();
+                    let Some((i, spec)) = next else { break };
+                    let r = run_reported(a, out, &spec, base);
+                    results
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner())
+                        .push((i, r));
+                }
+            });
+        }
+    });
+}
+
+/// One cell with its tries; a cell that cannot run at all is a failed report saying why.
+fn run_reported(a: &MatrixArgs, out: &Path, spec: &AnyCell, base: u64) -> CellReport {
+    let t0 = Instant::now();
+    let (r, earlier) = run_with_tries(a, out, spec, base);
+    let mut r = r.unwrap_or_else(|e| CellReport {
+        name: spec.name(),
+        fault: spec.fault(),
+        target: spec.target(),
+        phase: spec.phase(),
+        clock: spec.clock().as_arg().into(),
+        expected: spec.expected(),
+        observed: format!("the cell could not run: {e:#}"),
+        survived: false,
+        fault_robot_time_s: None,
+        speed_at_fault_mps: None,
+        stop_distance_m: None,
+        stop_bound_m: None,
+        peak_decel_ratio: None,
+        missed_answers: 0,
+        baseline_missed: base,
+        ledger_before: 0,
+        ledger_after: 0,
+        objects_lost: 0,
+        wall_s: t0.elapsed().as_secs_f64(),
+        dir: spec.dir(out).display().to_string(),
+        tries: 1,
+        earlier_tries: Vec::new(),
+    });
+    r.tries = earlier.len() as u32 + 1;
+    r.earlier_tries = earlier;
+    r.wall_s = t0.elapsed().as_secs_f64();
+    eprintln!(
+        "fault-matrix: {:<40} {} ({:.0} s) {}",
+        spec.name(),
+        if r.survived { "survived" } else { "FAILED  " },
+        r.wall_s,
+        r.observed
+    );
+    r
 }
 
 /// Writes `fault-matrix.json` and `fault-matrix.md` into `out`.
