@@ -1,6 +1,6 @@
 //! `supervisor`: the tidyarm application process and its tools (subcommands).
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use rt_config::lifecycle::{Heartbeat, Notifier};
 use shared_types::ipc::IpcSetup;
@@ -142,6 +142,27 @@ enum Cmd {
     Ledger {
         #[command(subcommand)]
         cmd: LedgerCmd,
+    },
+    /// The reachable part of the table in the start view: writes the picture (SVG) and prints
+    /// the areas as JSON (`in_view_m2`, `in_view_every_direction_m2`,
+    /// `in_view_some_direction_m2`, `in_view_unreachable_m2`, ...). Runs on the config alone.
+    Reach {
+        /// System configuration.
+        #[arg(long, default_value = "config/tidyarm.toml")]
+        config: PathBuf,
+        /// The picture.
+        #[arg(long, default_value = "reach.svg")]
+        out: PathBuf,
+        /// Grid step on the table, m.
+        #[arg(long, default_value_t = 0.01)]
+        step_m: f64,
+        /// Jaw directions tried over [0, π).
+        #[arg(long, default_value_t = 12)]
+        directions: u32,
+        /// Height of the object grasped, m (default: the height the supervisor assumes for an
+        /// object it has none for).
+        #[arg(long, default_value_t = supervisor::app::task::UNKNOWN_HEIGHT_M)]
+        object_height_m: f64,
     },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
@@ -298,6 +319,33 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     );
                 }
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Reach {
+            config,
+            out,
+            step_m,
+            directions,
+            object_height_m,
+        } => {
+            if !(step_m.is_finite() && (0.001..=0.2).contains(&step_m)) {
+                anyhow::bail!("--step-m {step_m} is outside 0.001 ..= 0.2 m");
+            }
+            if !(object_height_m.is_finite() && (0.0..=0.5).contains(&object_height_m)) {
+                anyhow::bail!("--object-height-m {object_height_m} is outside 0 ..= 0.5 m");
+            }
+            let cfg = rt_config::Config::load(&config)?;
+            let map = supervisor::app::reach::ReachMap::of_config(
+                &cfg,
+                supervisor::app::reach::ReachOptions {
+                    step_m,
+                    directions: directions.clamp(1, 360),
+                    object_height_m,
+                },
+            )?;
+            plotkit::save(&out, &map.to_svg())
+                .with_context(|| format!("unable to write {}", out.display()))?;
+            println!("{}", serde_json::to_string(&map.summary())?);
             Ok(ExitCode::SUCCESS)
         }
         Cmd::IkBench {

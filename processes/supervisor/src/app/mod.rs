@@ -9,12 +9,14 @@
 //! * [`ports`] — the traits it talks to the world through;
 //! * [`task`] — the task's geometry (grasp choice, placement model, every move);
 //! * [`ledger`] — the tray ledger journal;
-//! * [`report`] — the run report and its pictures.
+//! * [`report`] — the run report and its pictures;
+//! * [`reach`] — the reachable part of the table in the start view, and its picture.
 
 pub mod cell;
 pub mod ledger;
 pub mod machine;
 pub mod ports;
+pub mod reach;
 pub mod report;
 pub mod service;
 pub mod task;

@@ -433,6 +433,22 @@ impl Task {
             .is_some()
     }
 
+    /// Whether a top-down grasp at `pose` (the TCP at the table, base frame) of an object
+    /// `height_m` tall is reachable in the task configuration at every height its moves pass:
+    /// the overtravel below the contact, the contact, the start of the guarded segment and
+    /// travel height.
+    pub fn reaches_grasp(&self, pose: &Isometry3<f64>, height_m: f64) -> bool {
+        let approach = height_m + self.geo.guarded_clearance_m + self.geo.pre_approach_m;
+        [
+            -self.geo.overtravel_m,
+            0.0,
+            approach,
+            self.geo.travel_height_m.max(approach),
+        ]
+        .iter()
+        .all(|dz| self.reaches(&SequenceGeometry::above(pose, *dz)))
+    }
+
     /// The planner's selected grasp if the arm reaches it (at the table, at the start of the
     /// guarded segment and at travel height) in the task configuration, else the best-scored
     /// reachable candidate of any object; each with the jaw direction nearer the start's first
@@ -482,16 +498,7 @@ impl Task {
             let near = nearest_equivalent_yaw(yaw0, ref_yaw);
             for yaw in [near, near + std::f64::consts::PI] {
                 let pose = down_pose(&Isometry3::identity(), centre, yaw);
-                let approach = h + self.geo.guarded_clearance_m + self.geo.pre_approach_m;
-                if [
-                    -self.geo.overtravel_m,
-                    0.0,
-                    approach,
-                    self.geo.travel_height_m.max(approach),
-                ]
-                .iter()
-                .all(|dz| self.reaches(&SequenceGeometry::above(&pose, *dz)))
-                {
+                if self.reaches_grasp(&pose, h) {
                     return Some(Choice {
                         object,
                         candidate: c,
