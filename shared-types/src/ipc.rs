@@ -431,6 +431,23 @@ mod tests {
     }
 
     #[test]
+    fn a_clock_participant_is_driven_only_while_sim_clock_has_a_reader() {
+        let s = IpcSetup::unique_for_test("ipc_clock_driven");
+        let cfg = s.config().unwrap();
+        let node = create_node(&cfg, "test").unwrap();
+        let cp = ClockParticipant::new(&node, "client", 0).unwrap();
+        assert!(
+            !cp.driven(),
+            "nobody reads sim/clock (a real cell, a realtime simulator)"
+        );
+        let svc = crate::services::open_sim_clock(&node).unwrap();
+        let reader = svc.subscriber_builder().create().unwrap();
+        assert!(cp.driven(), "a lockstep simulator reads the flags");
+        drop(reader);
+        assert!(!cp.driven());
+    }
+
+    #[test]
     fn services_open_and_stale_nodes_are_cleaned() {
         let s = IpcSetup::unique_for_test("ipc_services");
         let cfg = s.config().unwrap();
