@@ -801,10 +801,12 @@ impl Cell {
                     let top = self.base_z(self.places[i]) + self.scene.objects[i].height_m;
                     let d = top - tip_z;
                     // A top contact: the finger came down on it (tracked per cycle in
-                    // `on_top`; the first millimetres before that); deeper is a side push.
+                    // `on_top`; before that, the first millimetres below a top it was above
+                    // at the last step: the contacts of a cycle come before its step); deeper
+                    // is a side push.
                     if d > 0.0
                         && !self.beside[i]
-                        && (self.on_top[i] || d < 0.005)
+                        && (self.on_top[i] || (d < 0.005 && self.prev_tip_z >= top))
                         && overlap(&rect, &self.footprint(i))
                     {
                         pen = pen.max(d);

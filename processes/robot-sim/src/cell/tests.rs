@@ -438,10 +438,12 @@ fn fingers_moving_sideways_into_an_object_near_its_top_push_it_rather_than_stand
     let mut entered = false;
     for k in 0..=80 {
         let pose = tool(0.12 - 0.001 * k as f64, 0.0, tip_z, across);
+        // As in a cycle: the contacts at the new pose first, then the cell's step.
+        let mut f = Vector3::zeros();
+        c.wrenches(&pose, &Vector3::zeros(), &mut |w| f += w.force_n);
         c.t_base_tool = pose;
         c.update_on_top();
         entered |= c.beside[0];
-        let mut f = Vector3::zeros();
         c.wrenches(&pose, &Vector3::zeros(), &mut |w| f += w.force_n);
         peak = peak.max(f.z);
     }
