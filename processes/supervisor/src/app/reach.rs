@@ -228,23 +228,30 @@ impl ReachMap {
         d.polyline(&tray, "#1f77b4", true);
         d.text(t[0][0], t[0][1] - 0.015, "tray");
         // The view's outline: its grid points on the boundary of the in-view set.
-        let in_view = |x: f64, y: f64| {
-            self.points.iter().any(|p| {
-                p.in_view
-                    && (p.table_xy_m[0] - x).abs() < 0.25 * step
-                    && (p.table_xy_m[1] - y).abs() < 0.25 * step
-            })
+        // Grid points sit at the extent's low corner + (k + ½)·step: k is the floor.
+        let cell_of = |x: f64, y: f64| {
+            (
+                ((x - x0) / step).floor() as i64,
+                ((y - y0) / step).floor() as i64,
+            )
         };
+        let seen: std::collections::HashSet<(i64, i64)> = self
+            .points
+            .iter()
+            .filter(|p| p.in_view)
+            .map(|p| cell_of(p.table_xy_m[0], p.table_xy_m[1]))
+            .collect();
         for p in self.points.iter().filter(|p| p.in_view) {
             let [x, y] = p.table_xy_m;
+            let (i, j) = cell_of(x, y);
             let h = 0.5 * step;
-            for (dx, dy, a, b) in [
-                (-step, 0.0, (x - h, y - h), (x - h, y + h)),
-                (step, 0.0, (x + h, y - h), (x + h, y + h)),
-                (0.0, -step, (x - h, y - h), (x + h, y - h)),
-                (0.0, step, (x - h, y + h), (x + h, y + h)),
+            for (di, dj, a, b) in [
+                (-1, 0, (x - h, y - h), (x - h, y + h)),
+                (1, 0, (x + h, y - h), (x + h, y + h)),
+                (0, -1, (x - h, y - h), (x + h, y - h)),
+                (0, 1, (x - h, y + h), (x + h, y + h)),
             ] {
-                if !in_view(x + dx, y + dy) {
+                if !seen.contains(&(i + di, j + dj)) {
                     d.polyline(&[a, b], "#000000", false);
                 }
             }
