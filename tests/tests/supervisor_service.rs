@@ -177,17 +177,34 @@ impl Rig {
 
     /// Waits for `state` with the TCP moving faster than `speed_mps` (a motion well under way).
     fn until_moving_in(&mut self, state: &str, speed_mps: f64, timeout: Duration) {
+        self.wait_moving_in(state, speed_mps, timeout, false);
+    }
+
+    /// Waits for `state` at `speed_mps` (failing the test after `timeout`); true when there,
+    /// false when the run faulted first and `give_up_on_fault`.
+    fn wait_moving_in(
+        &mut self,
+        state: &str,
+        speed_mps: f64,
+        timeout: Duration,
+        give_up_on_fault: bool,
+    ) -> bool {
         let end = Instant::now() + timeout;
         loop {
             self.drain();
-            let in_state = self.last_status.is_some_and(|s| s.state_name() == state);
-            if in_state && self.log.last().is_some_and(|s| s.tcp_speed_mps > speed_mps) {
-                return;
+            let st = self.last_status;
+            if st.is_some_and(|s| s.state_name() == state)
+                && self.log.last().is_some_and(|s| s.tcp_speed_mps > speed_mps)
+            {
+                return true;
+            }
+            if give_up_on_fault && st.is_some_and(|s| s.state_name() == "faulted") {
+                return false;
             }
             assert!(
                 Instant::now() < end,
                 "no {state} at {speed_mps} m/s within {timeout:?}; last status {:?}",
-                self.last_status.map(|s| s.to_json())
+                st.map(|s| s.to_json())
             );
             std::thread::sleep(Duration::from_micros(100));
         }
@@ -213,29 +230,13 @@ impl Rig {
                 assert!(acked, "no ack accepted after a faulted start");
             }
             assert_eq!(self.command(K::Start).accepted, 1);
-            let end = Instant::now() + timeout;
-            loop {
-                self.drain();
-                let st = self.last_status;
-                if st.is_some_and(|s| s.state_name() == state)
-                    && self.log.last().is_some_and(|s| s.tcp_speed_mps > speed_mps)
-                {
-                    return;
-                }
-                if st.is_some_and(|s| s.state_name() == "faulted") {
-                    eprintln!(
-                        "start {attempt} of {tries} faulted before {state}: {:?}",
-                        st.map(|s| s.to_json())
-                    );
-                    break;
-                }
-                assert!(
-                    Instant::now() < end,
-                    "no {state} at {speed_mps} m/s within {timeout:?}; last status {:?}",
-                    st.map(|s| s.to_json())
-                );
-                std::thread::sleep(Duration::from_micros(100));
+            if self.wait_moving_in(state, speed_mps, timeout, true) {
+                return;
             }
+            eprintln!(
+                "start {attempt} of {tries} faulted before {state}: {:?}",
+                self.last_status.map(|s| s.to_json())
+            );
         }
         panic!("every one of {tries} starts faulted before {state}");
     }
