@@ -26,6 +26,9 @@ enum Cmd {
     Run(tidyarm_harness::run::RunArgs),
     /// Evaluate a method on scenarios with the simulator's renderer, judge and oracle.
     EvalGrasp(tidyarm_harness::eval::EvalArgs),
+    /// Camera and hand-eye calibration against perturbed simulator truths: the supervisor's
+    /// pose planner, detector and solver on rendered views; eval-calibration.json/md in --out.
+    EvalCalibration(tidyarm_harness::calibration::EvalCalibrationArgs),
     /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
     BenchGrasp(tidyarm_harness::bench::BenchArgs),
     /// Plan and execute the thesis's motion sequence (on a simulated cell through fri-servo, or
@@ -46,6 +49,18 @@ fn run() -> anyhow::Result<()> {
     let cli: Cli = rt_config::cli::parse();
     match cli.cmd {
         Cmd::Cell(a) => tidyarm_harness::cell::cli::run(&a),
+        Cmd::EvalCalibration(a) => {
+            let r = tidyarm_harness::calibration::run(&a)?;
+            println!("{}", serde_json::to_string(&r)?);
+            if let Some(bad) = r.iter().find(|r| r.refused.is_some()) {
+                anyhow::bail!(
+                    "the calibration of perturbation seed {} was refused: {}",
+                    bad.perturb_seed,
+                    bad.refused.as_deref().unwrap_or_default()
+                );
+            }
+            Ok(())
+        }
         Cmd::FaultMatrix(a) => {
             let r = tidyarm_harness::faults::run_matrix(&a)?;
             println!(

@@ -5,3 +5,4 @@ pub mod krc;
 pub mod person;
 pub mod render;
 pub mod scene;
+pub mod truth;

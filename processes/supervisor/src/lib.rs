@@ -6,5 +6,6 @@
 #![allow(clippy::too_many_arguments)]
 
 pub mod app;
+pub mod calibrate;
 pub mod ctl;
 pub mod motion;

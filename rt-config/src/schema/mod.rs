@@ -30,7 +30,7 @@ pub use servo::{ControlMode, DEFAULT_COLLISION_FORCE_N, ServoConfig, WrenchFrame
 pub use sim::{
     ClockMode, ContactsConfig, CorruptMode, FaultConfig, FaultEvent, FaultKind, FaultKnob,
     FaultTrigger, ForcedQuality, KrcSimConfig, MsrFieldName, QualityLevel, QualityModelConfig,
-    SimConfig, SphereObstacle,
+    SimConfig, SimTruthConfig, SphereObstacle,
 };
 pub use supervisor::SupervisorConfig;
 
@@ -48,7 +48,31 @@ pub struct PathsConfig {
     /// Dataset root (MPEG-7 silhouettes, …). `TIDYARM_DATASETS` overrides it; default
     /// `../shared/datasets` relative to the repository root.
     pub datasets: Option<String>,
+    /// A calibration file (`supervisor calibrate`, `teach`) loaded over this configuration: it
+    /// may set only `[camera]`'s intrinsics and hand-eye transform, `[cell.table] T_base_table`,
+    /// `[cell.tray] T_base_tray` and the taught cell poses (`[cell] start_q_rad`,
+    /// `T_base_handover`), and the result is validated like any configuration. Unlike
+    /// `datasets`, a relative path is relative to the folder holding the configuration file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibration: Option<String>,
 }
+
+/// The keys a calibration file may set (`[paths] calibration`), as dotted table paths; a key
+/// ending in a table name allows everything below it only where listed with `.*`.
+pub const CALIBRATION_KEYS: &[&str] = &[
+    "camera.width",
+    "camera.height",
+    "camera.fx",
+    "camera.fy",
+    "camera.cx",
+    "camera.cy",
+    "camera.dist",
+    "camera.T_flange_camera",
+    "cell.table.T_base_table",
+    "cell.tray.T_base_tray",
+    "cell.start_q_rad",
+    "cell.T_base_handover",
+];
 
 /// The whole tidyarm configuration.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -71,6 +95,9 @@ pub struct Config {
     /// The file this configuration was read from (not a TOML key).
     #[serde(skip)]
     pub source: Option<PathBuf>,
+    /// The calibration file loaded over it (`[paths] calibration`), if any (not a TOML key).
+    #[serde(skip)]
+    pub calibration_source: Option<PathBuf>,
 }
 
 impl Config {
@@ -83,7 +110,72 @@ impl Config {
         })?;
         let mut cfg = Self::from_toml_str(&text, path)?;
         cfg.source = Some(std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf()));
+        if let Some(rel) = cfg.paths.calibration.clone() {
+            let calib = Path::new(&rel);
+            let calib = if calib.is_absolute() {
+                calib.to_path_buf()
+            } else {
+                path.parent().unwrap_or(Path::new(".")).join(calib)
+            };
+            let mut merged = cfg.with_calibration_file(&calib)?;
+            merged.source = cfg.source;
+            merged.calibration_source = Some(calib);
+            return Ok(merged);
+        }
         Ok(cfg)
+    }
+
+    /// This configuration with a calibration file loaded over it (see
+    /// [`PathsConfig::calibration`]): the file must parse, may set only [`CALIBRATION_KEYS`],
+    /// and the result must validate. Errors name the calibration file and the key.
+    pub fn with_calibration_file(&self, calib: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(calib).map_err(|source| ConfigError::Read {
+            file: calib.to_path_buf(),
+            source,
+        })?;
+        self.with_calibration_str(&text, calib)
+    }
+
+    /// [`Self::with_calibration_file`] on text; `origin` names it in errors.
+    pub fn with_calibration_str(
+        &self,
+        text: &str,
+        origin: impl AsRef<Path>,
+    ) -> Result<Config, ConfigError> {
+        let file = origin.as_ref().to_path_buf();
+        let parse_err = |message: String| ConfigError::Parse {
+            file: file.clone(),
+            message,
+        };
+        let overlay: toml::Table = toml::from_str(text)
+            .map_err(|e| parse_err(e.to_string().trim_end().replace('\n', " | ")))?;
+        // the keys and types as the schema has them (names the file), before the allow-list
+        let _: Config = toml::from_str(text)
+            .map_err(|e| parse_err(e.to_string().trim_end().replace('\n', " | ")))?;
+        let mut leaves = Vec::new();
+        calibration_leaves(&overlay, "", &mut leaves);
+        if let Some(bad) = leaves
+            .iter()
+            .find(|k| !CALIBRATION_KEYS.contains(&k.as_str()))
+        {
+            return Err(parse_err(format!(
+                "key `{bad}` may not be set by a calibration file (allowed: {})",
+                CALIBRATION_KEYS.join(", ")
+            )));
+        }
+        let mut base = toml::Table::try_from(self).map_err(|e| parse_err(e.to_string()))?;
+        merge_tables(&mut base, overlay);
+        let mut merged: Config = base
+            .try_into()
+            .map_err(|e: toml::de::Error| parse_err(e.to_string()))?;
+        merged.source = self.source.clone();
+        merged.calibration_source = Some(file.clone());
+        let issues = merged.issues();
+        if issues.is_empty() {
+            Ok(merged)
+        } else {
+            Err(ConfigError::Invalid { file, issues })
+        }
     }
 
     /// Parses and validates configuration text; `origin` names it in errors.
@@ -169,9 +261,56 @@ impl Config {
         }
     }
 
+    /// The simulator's true table frame: `[sim.truth] T_base_table`, else `[cell.table]`'s.
+    pub fn true_t_base_table(&self) -> nalgebra::Isometry3<f64> {
+        self.sim
+            .truth
+            .t_base_table
+            .unwrap_or(self.cell.table.t_base_table)
+            .isometry()
+    }
+
+    /// The simulator's true tray frame: `[sim.truth] T_base_tray`, else `[cell.tray]`'s.
+    pub fn true_t_base_tray(&self) -> nalgebra::Isometry3<f64> {
+        self.sim
+            .truth
+            .t_base_tray
+            .unwrap_or(self.cell.tray.t_base_tray)
+            .isometry()
+    }
+
     /// The arm model with this cell's tool.
     pub fn arm(&self) -> shared_types::kinematics::Lbr4 {
         shared_types::kinematics::Lbr4::new(self.cell.t_flange_tool.isometry())
+    }
+}
+
+/// The dotted keys of `t`'s leaves; a pose (`T_…`) counts as one leaf.
+fn calibration_leaves(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+    for (k, v) in t {
+        let key = if prefix.is_empty() {
+            k.clone()
+        } else {
+            format!("{prefix}.{k}")
+        };
+        match v {
+            toml::Value::Table(sub) if !k.starts_with("T_") => calibration_leaves(sub, &key, out),
+            _ => out.push(key),
+        }
+    }
+}
+
+/// `overlay` over `base`: tables merge key by key, except poses (`T_…`), which replace whole.
+fn merge_tables(base: &mut toml::Table, overlay: toml::Table) {
+    for (k, v) in overlay {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) if !k.starts_with("T_") => {
+                merge_tables(b, o)
+            }
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
     }
 }
 
@@ -237,6 +376,82 @@ mod tests {
     fn wrong_type_is_a_parse_error() {
         let err = Config::from_toml_str("[fri]\nperiod_s = \"fast\"\n", "t.toml").unwrap_err();
         assert!(matches!(err, ConfigError::Parse { .. }), "{err}");
+    }
+
+    #[test]
+    fn a_calibration_file_sets_its_keys_and_nothing_else() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tidyarm.toml");
+        let base = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+        // everything else survives the round trip through TOML
+        let same = base.with_calibration_str("", "empty.toml").unwrap();
+        assert_eq!(same.effective_sha256(), base.effective_sha256());
+        let cal = base
+            .with_calibration_str(
+                "[camera]\nfx = 540.5\ndist = [-0.1, 0.02, 0.001, 0.0, 0.0]\n\
+                 T_flange_camera = { xyz_m = [-0.07, 0.001, 0.1] }\n\
+                 [cell.table]\nT_base_table = { xyz_m = [0.55, 0.25, 0.004] }\n",
+                "cal.toml",
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(cal.camera.fx, 540.5);
+        assert_eq!(cal.camera.fy, base.camera.fy);
+        assert_eq!(cal.camera.dist[0], -0.1);
+        // a pose replaces whole: no rpy given is no rotation
+        assert_eq!(cal.camera.t_flange_camera.rpy_rad, [0.0; 3]);
+        assert_eq!(cal.cell.table.t_base_table.xyz_m[2], 0.004);
+        assert_eq!(cal.cell.table.extent_m, base.cell.table.extent_m);
+        assert_eq!(cal.cell.tray, base.cell.tray);
+        assert_ne!(cal.effective_sha256(), base.effective_sha256());
+
+        let err = base
+            .with_calibration_str("[limits]\ntcp_speed_max_mps = 0.2\n", "cal.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("cal.toml") && err.contains("limits.tcp_speed_max_mps"),
+            "{err}"
+        );
+        let err = base
+            .with_calibration_str("[camera]\nfocal = 500.0\n", "cal.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("cal.toml") && err.contains("focal"), "{err}");
+        let err = base
+            .with_calibration_str("[camera]\nfx = -3.0\n", "cal.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("cal.toml") && err.contains("camera.fx"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn the_config_names_its_calibration_file_relative_to_itself() {
+        let dir = std::env::temp_dir().join(format!("tidyarm-calib-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("site")).unwrap();
+        std::fs::write(
+            dir.join("site/cal.toml"),
+            "[cell.tray]\nT_base_tray = { xyz_m = [0.31, -0.44, 0.006], rpy_rad = [0.0, 0.0, 0.01] }\n",
+        )
+        .unwrap();
+        std::fs::write(
+            dir.join("tidyarm.toml"),
+            "[paths]\ncalibration = \"site/cal.toml\"\n",
+        )
+        .unwrap();
+        let cfg = Config::load(dir.join("tidyarm.toml")).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(cfg.cell.tray.t_base_tray.xyz_m, [0.31, -0.44, 0.006]);
+        assert_eq!(
+            cfg.calibration_source.as_deref(),
+            Some(dir.join("site/cal.toml").as_path())
+        );
+        std::fs::remove_file(dir.join("site/cal.toml")).unwrap();
+        let err = Config::load(dir.join("tidyarm.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("site/cal.toml"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

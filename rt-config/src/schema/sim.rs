@@ -66,6 +66,22 @@ pub struct SimConfig {
     /// ... and while it moves (the planners look only at rest; in lockstep every frame costs
     /// wall time).
     pub camera_moving_rate_hz: f64,
+    /// Where the table and the tray really are (absent: where `[cell]` says).
+    pub truth: SimTruthConfig,
+}
+
+/// `[sim.truth]`: the simulator's true table plane and tray pose, in the form `[cell.table]` and
+/// `[cell.tray]` use. The renderer and the physics use these; the planners and the supervisor
+/// only know `[cell]`. Absent = the cell's values (no registration error).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimTruthConfig {
+    /// The true table frame in base coordinates.
+    #[serde(rename = "T_base_table", skip_serializing_if = "Option::is_none")]
+    pub t_base_table: Option<super::common::Pose>,
+    /// The true tray frame (minimum corner of the floor) in base coordinates.
+    #[serde(rename = "T_base_tray", skip_serializing_if = "Option::is_none")]
+    pub t_base_tray: Option<super::common::Pose>,
 }
 
 impl Default for SimConfig {
@@ -80,6 +96,7 @@ impl Default for SimConfig {
             quality: QualityModelConfig::default(),
             faults: FaultConfig::default(),
             contacts: ContactsConfig::default(),
+            truth: SimTruthConfig::default(),
         }
     }
 }
@@ -104,6 +121,13 @@ impl SimConfig {
         self.quality.validate(&mut c.nested("quality"));
         self.faults.validate(&mut c.nested("faults"));
         self.contacts.validate(&mut c.nested("contacts"));
+        let mut t = c.nested("truth");
+        if let Some(p) = &self.truth.t_base_table {
+            p.check(&mut t, "T_base_table", 1.5);
+        }
+        if let Some(p) = &self.truth.t_base_tray {
+            p.check(&mut t, "T_base_tray", 1.5);
+        }
     }
 }
 

@@ -102,8 +102,8 @@ impl CellParams {
     /// From the configuration.
     pub fn from_config(cfg: &rt_config::Config) -> CellParams {
         CellParams {
-            t_base_table: cfg.cell.table.t_base_table.isometry(),
-            t_base_tray: cfg.cell.tray.t_base_tray.isometry(),
+            t_base_table: cfg.true_t_base_table(),
+            t_base_tray: cfg.true_t_base_tray(),
             tray_size_m: cfg.cell.tray.size_m,
             stiffness_n_per_m: cfg.sim.krc.table_stiffness_n_per_m,
             damping_n_s_per_m: cfg.sim.krc.table_damping_n_s_per_m,

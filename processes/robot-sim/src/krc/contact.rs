@@ -101,7 +101,7 @@ impl TablePlane {
     /// From the cell and simulator configuration.
     pub fn from_config(cfg: &rt_config::Config) -> Self {
         Self::new(
-            cfg.cell.table.t_base_table.isometry(),
+            cfg.true_t_base_table(),
             cfg.cell.table.extent_m,
             cfg.sim.krc.table_stiffness_n_per_m,
             cfg.sim.krc.table_damping_n_s_per_m,

@@ -110,6 +110,15 @@ pub struct RunArgs {
     /// here when the run ends.
     #[arg(long)]
     pub truth_out: Option<PathBuf>,
+    /// Draw the simulator's truth (its camera's intrinsics, distortion and hand-eye transform,
+    /// the table height, the tray pose) away from what the config tells the planners, seeded
+    /// ([`crate::truth::perturbed`]); the `[sim.camera]` and `[sim.truth]` of the config are
+    /// replaced.
+    #[arg(long, value_name = "SEED")]
+    pub perturb: Option<u64>,
+    /// Write the effective truth (JSON, [`crate::truth::SimTruth`]) here at start.
+    #[arg(long)]
+    pub sim_truth_out: Option<PathBuf>,
     /// Pin the controller thread to this CPU.
     #[arg(long)]
     pub cpu: Option<usize>,
@@ -175,6 +184,12 @@ struct LoopSetup {
 pub fn run(args: RunArgs) -> Result<()> {
     let mut cfg = Config::load(&args.config)?;
     args.contacts.apply(&mut cfg.sim.contacts);
+    if let Some(seed) = args.perturb {
+        cfg = crate::truth::perturbed(&cfg, seed);
+    }
+    if let Some(p) = &args.sim_truth_out {
+        crate::truth::SimTruth::of(&cfg, args.perturb).write(p)?;
+    }
     let clock = match args.clock {
         Some(ClockArg::Realtime) => ClockMode::Realtime,
         Some(ClockArg::Lockstep) => ClockMode::Lockstep,

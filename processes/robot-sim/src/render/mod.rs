@@ -93,13 +93,14 @@ pub struct RenderSetup {
 }
 
 impl RenderSetup {
-    /// From the config: the simulator's true camera `[sim.camera]` and `[cell.table]`.
+    /// From the config: the simulator's true camera `[sim.camera]` and true table
+    /// (`[sim.truth]`, else `[cell.table]`).
     pub fn from_config(cfg: &rt_config::Config) -> RenderSetup {
         let c = &cfg.sim.camera;
         RenderSetup {
             camera: camera_model(c),
             sensor: sensor_model(c),
-            t_base_table: cfg.cell.table.t_base_table.isometry(),
+            t_base_table: cfg.true_t_base_table(),
         }
     }
 }
@@ -632,7 +633,14 @@ impl Frame<'_> {
         };
         let fx = &self.fx;
         let scene = self.scene;
-        let (albedo, ks, shin, obj) = if hit.surface == Surface::Table {
+        let board = if hit.surface == Surface::Table {
+            scene.target.and_then(|b| b.albedo_at(hit.p[0], hit.p[1]))
+        } else {
+            None
+        };
+        let (albedo, ks, shin, obj) = if let Some(a) = board {
+            (a, 0.0, 1.0, None)
+        } else if hit.surface == Surface::Table {
             let t = if fx.texture {
                 photometry::table_texture(scene.table_texture, scene.seed, hit.p[0], hit.p[1])
             } else {

@@ -315,7 +315,68 @@ pub struct Scene {
     pub allow_border: bool,
     pub min_gap_m: f64,
     pub objects: Vec<Object>,
+    /// A calibration target on the table, if the scenario has one.
+    pub target: Option<Chessboard>,
 }
+
+/// A chessboard lying on the table: `inner_corners[0] × inner_corners[1]` inner corners, a
+/// one-square white border around the squares. Board frame: origin at its first inner corner,
+/// x along `inner_corners[0]`, z up (the table's normal), as OpenCV's object points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chessboard {
+    pub inner_corners: [u32; 2],
+    pub square_m: f64,
+    /// The board's centre on the table (table frame).
+    pub center_m: [f64; 2],
+    pub yaw_rad: f64,
+}
+
+impl Chessboard {
+    /// The board frame in table coordinates.
+    pub fn t_table_board(&self) -> nalgebra::Isometry3<f64> {
+        let half = [
+            0.5 * (self.inner_corners[0] - 1) as f64 * self.square_m,
+            0.5 * (self.inner_corners[1] - 1) as f64 * self.square_m,
+        ];
+        let rot = nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw_rad);
+        let origin = nalgebra::Vector3::new(self.center_m[0], self.center_m[1], 0.0)
+            - rot * nalgebra::Vector3::new(half[0], half[1], 0.0);
+        nalgebra::Isometry3::from_parts(origin.into(), rot)
+    }
+
+    /// The albedo at table point `(x, y)` when it is on the board (`None` off it): white border,
+    /// black and white squares with a black one at the first corner's lower left.
+    pub fn albedo_at(&self, x: f64, y: f64) -> Option<f64> {
+        let p = self
+            .t_table_board()
+            .inverse_transform_point(&nalgebra::Point3::new(x, y, 0.0));
+        let (u, v) = (p.x / self.square_m, p.y / self.square_m);
+        // squares span −1 .. n along each axis (n = inner corners), the border one more
+        let (nx, ny) = (self.inner_corners[0] as f64, self.inner_corners[1] as f64);
+        if u < -2.0 || v < -2.0 || u >= nx + 1.0 || v >= ny + 1.0 {
+            return None;
+        }
+        if u < -1.0 || v < -1.0 || u >= nx || v >= ny {
+            return Some(WHITE);
+        }
+        let parity = (u.floor() as i64 + v.floor() as i64).rem_euclid(2);
+        Some(if parity == 0 { WHITE } else { BLACK })
+    }
+
+    /// The inner corners in board coordinates, row by row (x fastest), as OpenCV returns them.
+    pub fn object_points(&self) -> Vec<[f64; 3]> {
+        let mut out = Vec::new();
+        for j in 0..self.inner_corners[1] {
+            for i in 0..self.inner_corners[0] {
+                out.push([i as f64 * self.square_m, j as f64 * self.square_m, 0.0]);
+            }
+        }
+        out
+    }
+}
+
+const WHITE: f64 = 0.85;
+const BLACK: f64 = 0.06;
 
 impl Scene {
     /// Look an object up by name.
@@ -484,6 +545,10 @@ impl Scene {
             reason: e.to_string().trim_end().to_string(),
         })?;
         let s = raw.scene;
+        let target = match &raw.target {
+            None => None,
+            Some(t) => Some(chessboard(&file, t)?),
+        };
         let table_texture = match s.table_texture.as_deref().unwrap_or("wood") {
             "none" => TableTexture::None,
             "wood" => TableTexture::Wood,
@@ -659,6 +724,7 @@ impl Scene {
             allow_border: s.allow_border,
             min_gap_m,
             objects,
+            target,
         };
         if random_poses {
             placement::place_random(&mut scene, opts.view.as_ref()).map_err(|reason| {
@@ -670,6 +736,49 @@ impl Scene {
         }
         Ok(scene)
     }
+}
+
+fn chessboard(file: &str, t: &schema::TargetSection) -> Result<Chessboard, SceneError> {
+    if t.kind != "chessboard" {
+        return Err(SceneError::Invalid {
+            file: file.into(),
+            key: "target.kind".into(),
+            value: format!("{:?}", t.kind),
+            allowed: "\"chessboard\"".into(),
+        });
+    }
+    for (i, n) in t.inner_corners.iter().enumerate() {
+        if !(3..=30).contains(n) {
+            return Err(SceneError::Invalid {
+                file: file.into(),
+                key: format!("target.inner_corners[{i}]"),
+                value: n.to_string(),
+                allowed: "3..=30".into(),
+            });
+        }
+    }
+    if t.inner_corners[0] == t.inner_corners[1] {
+        return Err(SceneError::Invalid {
+            file: file.into(),
+            key: "target.inner_corners".into(),
+            value: format!("{:?}", t.inner_corners),
+            allowed: "two different counts (a square board's orientation is ambiguous)".into(),
+        });
+    }
+    check_range(
+        file,
+        "target.square_m".into(),
+        t.square_m,
+        0.005,
+        0.2,
+        "0.005..=0.2",
+    )?;
+    Ok(Chessboard {
+        inner_corners: t.inner_corners,
+        square_m: t.square_m,
+        center_m: t.center_m,
+        yaw_rad: t.yaw_rad,
+    })
 }
 
 fn build_object(

@@ -9,6 +9,27 @@ pub struct ScenarioFile {
     pub scene: SceneSection,
     #[serde(default)]
     pub object: Vec<ObjectSection>,
+    /// A calibration target lying on the table (`supervisor calibrate camera`).
+    #[serde(default)]
+    pub target: Option<TargetSection>,
+}
+
+/// `[target]`: a printed chessboard lying flat on the table.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSection {
+    /// Only `"chessboard"`.
+    pub kind: String,
+    /// Inner corners along the board's x and y (OpenCV's pattern size).
+    pub inner_corners: [u32; 2],
+    /// Side of one square (m).
+    pub square_m: f64,
+    /// Where the board's centre lies on the table (table frame, m).
+    #[serde(default)]
+    pub center_m: [f64; 2],
+    /// The board's turn about the table normal (rad).
+    #[serde(default)]
+    pub yaw_rad: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
