@@ -47,6 +47,11 @@ pub struct RunArgs {
     /// (robot-sim's `--layout-seed`): one layout per seed, the scenario's own poses ignored.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Draw the simulator's truth (camera intrinsics and distortion, hand-eye, table height,
+    /// tray pose) away from the config by this seed (robot-sim's `--perturb`); the truth is in
+    /// OUT/sim-truth.json either way.
+    #[arg(long, value_name = "SEED")]
+    pub perturb: Option<u64>,
 }
 
 /// The grasp method (the supervisor's `--method`).
@@ -114,6 +119,7 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     if let Some(p) = &a.prefix {
         opts = opts.prefix(p.clone());
     }
+    opts.perturb = a.perturb;
     let mut label = a.scenario.to_string_lossy().into_owned();
     if let Some(seed) = a.seed {
         opts = opts.extra_args(
@@ -121,6 +127,9 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
             ["--layout-seed".to_string(), seed.to_string()],
         );
         label = format!("{label}, layout seed {seed}");
+    }
+    if let Some(seed) = a.perturb {
+        label = format!("{label}, truth perturbed by seed {seed}");
     }
     eprintln!(
         "tidyarm-sim: starting the simulated cell in {}",

@@ -26,6 +26,7 @@ fn median_height_error(scenario: &str, trials: u32) -> (f64, Vec<f64>) {
         no_images: true,
         only: Vec::new(),
         out: out.clone(),
+        perturb: None,
     };
     let report = eval::run(&args).expect("evaluation runs");
     let json: serde_json::Value =

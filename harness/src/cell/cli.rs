@@ -27,6 +27,10 @@ pub struct CellArgs {
     /// iceoryx2 prefix (default: a fresh one).
     #[arg(long)]
     pub prefix: Option<String>,
+    /// Draw the simulator's truth away from the config by this seed (robot-sim `--perturb`);
+    /// the effective truth is in OUT/sim-truth.json either way.
+    #[arg(long, value_name = "SEED")]
+    pub perturb: Option<u64>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -49,6 +53,7 @@ pub fn run(a: &CellArgs) -> Result<()> {
     if let Some(p) = &a.prefix {
         opts = opts.prefix(p);
     }
+    opts.perturb = a.perturb;
     let mut cell = SimCell::start(opts)?;
     {
         let mut out = std::io::stdout().lock();

@@ -157,6 +157,14 @@ pub fn write_cell_config_with(
     if camera_source_sim {
         set("camera.source", toml::Value::String("sim".into()))?;
     }
+    // the calibration file stays the one the source config named (its path was relative to it)
+    if let Some(c) = &original.calibration_source {
+        let abs = std::path::absolute(c).unwrap_or_else(|_| c.clone());
+        set(
+            "paths.calibration",
+            toml::Value::String(abs.to_string_lossy().into_owned()),
+        )?;
+    }
     for (k, v) in edits {
         set(k, v.clone())?;
     }

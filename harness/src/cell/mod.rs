@@ -7,7 +7,7 @@
 //! | process | command line | ready when |
 //! |---|---|---|
 //! | `fri-servo` | `ExecStart=` of `scripts/systemd/tidyarm-fri-servo.service` ([`mod@unit`]) + `--stats-out OUT/servo-stats.json` | it prints `{"fri_port": N}` |
-//! | `robot-sim` | `robot-sim run --config OUT/cell.toml [--scenario S] --clock lockstep\|realtime --stats-out OUT/sim-stats.json --trace-out OUT/sim-trace.bin --truth-out OUT/scene-truth.json` (it has no unit: these are the harness's own; the trace is the arm's true trajectory, the truth where every object ended) | it prints `{"krc_port": N}` and `{"gripper_pty": PATH}` and `OUT/pg70.pty` links to it |
+//! | `robot-sim` | `robot-sim run --config OUT/cell.toml [--scenario S] --clock lockstep\|realtime --stats-out OUT/sim-stats.json --trace-out OUT/sim-trace.bin --truth-out OUT/scene-truth.json --sim-truth-out OUT/sim-truth.json [--perturb SEED]` (it has no unit: these are the harness's own; the trace is the arm's true trajectory, the truth where every object ended) | it prints `{"krc_port": N}` and `{"gripper_pty": PATH}` and `OUT/pg70.pty` links to it |
 //! | `camera-grabber` | `ExecStart=` of `tidyarm-camera-grabber.service`, its `--source` replaced by `sim` (or, once the unit names none, `[camera] source = "sim"` in `cell.toml`) | one of its nodes publishes on `camera/frame` |
 //! | `planner` | `ExecStart=` of `tidyarm-planner.service` | one of its nodes serves `planner/grasp` |
 //!
@@ -51,6 +51,8 @@ use unit::{Substitutions, UnitCommand, UnitError};
 pub const SIM_TRACE: &str = "sim-trace.bin";
 /// Where robot-sim's objects are when it stops, in the cell's folder.
 pub const SCENE_TRUTH: &str = "scene-truth.json";
+/// robot-sim's effective truth of the cell (camera, hand-eye, table, tray; `--sim-truth-out`).
+pub const SIM_TRUTH: &str = "sim-truth.json";
 
 /// robot-sim's clock mode (DESIGN.md §3).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -154,6 +156,9 @@ pub struct SimCellOptions {
     pub extra_args: Vec<(CellProcess, Vec<String>)>,
     /// Values set in `cell.toml` on top of the given configuration (dotted key, value).
     pub config_edits: Vec<(String, toml::Value)>,
+    /// robot-sim's `--perturb`: its truth (camera, hand-eye, table, tray) drawn away from the
+    /// config by this seed. The effective truth is in `OUT/sim-truth.json` either way.
+    pub perturb: Option<u64>,
 }
 
 impl SimCellOptions {
@@ -171,6 +176,7 @@ impl SimCellOptions {
             stop_grace: Duration::from_secs(3),
             extra_args: Vec::new(),
             config_edits: Vec::new(),
+            perturb: None,
         }
     }
     /// Sets robot-sim's scenario.
@@ -383,7 +389,12 @@ impl SimCell {
             out.join(SIM_TRACE).to_string_lossy().into_owned(),
             "--truth-out".into(),
             out.join(SCENE_TRUTH).to_string_lossy().into_owned(),
+            "--sim-truth-out".into(),
+            out.join(SIM_TRUTH).to_string_lossy().into_owned(),
         ]);
+        if let Some(seed) = opts.perturb {
+            sim_args.extend(["--perturb".to_string(), seed.to_string()]);
+        }
         let mut commands = Vec::new();
         for (p, u) in [
             (CellProcess::FriServo, Some(servo)),

@@ -51,6 +51,12 @@ pub struct EvalArgs {
     pub only: Vec<String>,
     #[arg(long)]
     pub out: PathBuf,
+    /// Render with the simulator's truth drawn away from the config by this seed (camera
+    /// intrinsics and distortion, hand-eye, table height: `robot_sim::truth::perturbed`); the
+    /// planner keeps the config's values (with its calibration file, if it names one). The
+    /// layouts stay those of the unperturbed run.
+    #[arg(long, value_name = "SEED")]
+    pub perturb: Option<u64>,
 }
 
 /// One trial.
@@ -407,13 +413,24 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
     let jp = JudgeParams::from_config(&cfg);
     let judge_trials = a.judge_trials.unwrap_or(cfg.judge.trials);
     let q = cfg.cell.start_q_rad;
-    let cam_true = render::camera_pose_from_joints(&cfg, &q);
+    // the renderer's truth; the planner, the judge's table frame and the layouts use `cfg`
+    let truth_cfg = match a.perturb {
+        Some(seed) => robot_sim::truth::perturbed(&cfg, seed),
+        None => cfg.clone(),
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("unable to create {}", a.out.display()))?;
+    robot_sim::truth::SimTruth::of(&truth_cfg, a.perturb).write(&a.out.join("sim-truth.json"))?;
+    let cam_true = render::camera_pose_from_joints(&truth_cfg, &q);
+    let layout_view = render::view_region(
+        &render::RenderSetup::from_config(&cfg),
+        &render::camera_pose_from_joints(&cfg, &q),
+    );
     let baseline = params.grasp.stereo_baseline_m;
     let cam_true2 = cam_true * Isometry3::from(Translation3::new(baseline, 0.0, 0.0));
     let cam1 = planner_camera(&cfg, &q, 0.0)?;
     let cam2 = planner_camera(&cfg, &q, baseline)?;
-    let setup = render::RenderSetup::from_config(&cfg);
-    let view = render::view_region(&setup, &cam_true);
+    let view = layout_view;
     let mut files: Vec<Source> = scenario_files(&a.scenarios)?
         .into_iter()
         .map(Source::File)
@@ -489,9 +506,9 @@ pub fn run(a: &EvalArgs) -> Result<Report> {
                 frame_seed: u64::from(trial) + 1,
                 ..Default::default()
             };
-            let (img1, _truth) = render::render(&cfg, &scene, &cam_true, &opts);
+            let (img1, _truth) = render::render(&truth_cfg, &scene, &cam_true, &opts);
             let second = (a.method == Method::Improved && !a.mono)
-                .then(|| render::render(&cfg, &scene, &cam_true2, &opts).0);
+                .then(|| render::render(&truth_cfg, &scene, &cam_true2, &opts).0);
             let g1 = gray_mat(&img1)?;
             let g2 = second.as_ref().map(gray_mat).transpose()?;
             let t0 = Instant::now();

@@ -60,8 +60,10 @@ impl Default for PerturbationRanges {
 
 /// `cfg` with its simulator truth drawn away from the config by seed `seed` within the default
 /// [`PerturbationRanges`]: `[sim.camera]`'s intrinsics, distortion and hand-eye transform start
-/// from `[camera]`, `[sim.truth]`'s table and tray from `[cell]`. Only sim sections change, so
-/// the planners (which read `[camera]` and `[cell]`) know nothing of it.
+/// from `[camera]`, `[sim.truth]`'s table and tray from `[cell]` — as the config file said them
+/// before any calibration file was loaded over it ([`Config::uncalibrated`]), so a calibrated
+/// run meets the same truth as the run it was calibrated on. Only sim sections change, so the
+/// planners (which read `[camera]` and `[cell]`) know nothing of it.
 pub fn perturbed(cfg: &Config, seed: u64) -> Config {
     perturbed_within(cfg, seed, &PerturbationRanges::default())
 }
@@ -70,7 +72,10 @@ pub fn perturbed(cfg: &Config, seed: u64) -> Config {
 pub fn perturbed_within(cfg: &Config, seed: u64, r: &PerturbationRanges) -> Config {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7472_7574_6821_u64);
     let mut sym = |a: f64| rng.random_range(-1.0..=1.0) * a;
-    let nominal = &cfg.camera;
+    let (nominal, cell) = match cfg.uncalibrated.as_deref() {
+        Some(u) => (&u.camera, &u.cell),
+        None => (&cfg.camera, &cfg.cell),
+    };
     let focal = 1.0 + sym(r.focal_rel);
     let aspect = 1.0 + sym(0.001);
     let mut cam: CameraConfig = cfg.sim.camera.clone();
@@ -94,12 +99,12 @@ pub fn perturbed_within(cfg: &Config, seed: u64, r: &PerturbationRanges) -> Conf
         Translation3::from(he.translation.vector + dt),
         he.rotation * dr,
     ));
-    let table = cfg.cell.table.t_base_table.isometry();
+    let table = cell.table.t_base_table.isometry();
     let table_true = Isometry3::from_parts(
         Translation3::from(table.translation.vector + Vector3::z() * sym(r.table_height_m)),
         table.rotation,
     );
-    let tray = cfg.cell.tray.t_base_tray.isometry();
+    let tray = cell.tray.t_base_tray.isometry();
     let tray_dt = Vector3::new(sym(r.tray_xy_m), sym(r.tray_xy_m), sym(r.tray_height_m));
     let tray_true = Isometry3::from_parts(
         Translation3::from(tray.translation.vector + tray_dt),
@@ -228,6 +233,14 @@ mod tests {
         // seeded: the same seed is the same truth, another seed another
         assert_eq!(perturbed(&cfg, 3), perturbed(&cfg, 3));
         assert_ne!(perturbed(&cfg, 3).sim.camera, perturbed(&cfg, 4).sim.camera);
+        // a calibration file over the config does not move the truth
+        let calibrated = cfg
+            .with_calibration_str("[camera]\nfx = 541.0\n[cell.table]\nT_base_table = { xyz_m = [0.55, 0.25, 0.003] }\n", "cal.toml")
+            .unwrap();
+        let (a, b) = (perturbed(&cfg, 3), perturbed(&calibrated, 3));
+        assert_eq!(a.sim.camera, b.sim.camera);
+        assert_eq!(a.sim.truth, b.sim.truth);
+        assert_eq!(b.camera.fx, 541.0);
     }
 
     #[test]

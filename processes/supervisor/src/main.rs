@@ -38,6 +38,68 @@ impl IpcArgs {
     }
 }
 
+#[derive(Subcommand)]
+enum CalibrateCmd {
+    /// Intrinsics, distortion, the hand-eye transform and the table plane from views of a
+    /// chessboard lying on the table: the views are listed first (and written to
+    /// OUT/calibration-poses.json), the arm moves only after the operator confirms (or with
+    /// --yes); writes OUT/calibration.toml (name it in the config: [paths] calibration),
+    /// OUT/calibration.md/.json and OUT/calibration-corners.png. On a real cell: T1 mode, the
+    /// enabling switch held, the cell clear.
+    Camera {
+        /// System configuration.
+        #[arg(long, default_value = "config/tidyarm.toml")]
+        config: PathBuf,
+        #[command(flatten)]
+        ipc: IpcArgs,
+        /// The board: inner corners along x and y and the square size in metres, `NxMxS`
+        /// (e.g. 9x6x0.025 for the simulated board).
+        #[arg(long, default_value = "9x6x0.025")]
+        board: String,
+        /// Where the board's centre lies on the table, table frame `X,Y` (m).
+        #[arg(long, value_delimiter = ',', num_args = 2, default_values_t = [0.0, 0.0])]
+        board_center: Vec<f64>,
+        /// The board's turn about the table normal (rad).
+        #[arg(long, default_value_t = 0.0)]
+        board_yaw_rad: f64,
+        /// Paper or plate thickness (m): the table lies this far below the board's face.
+        #[arg(long, default_value_t = 0.0)]
+        board_thickness_m: f64,
+        /// Number of views.
+        #[arg(long, default_value_t = 15)]
+        views: usize,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Move without asking.
+        #[arg(long)]
+        yes: bool,
+        /// Seconds (robot time) the arm rests at a view before its frame counts.
+        #[arg(long, default_value_t = 0.3)]
+        settle_s: f64,
+        /// Seconds (wall) to wait for the servo's first state, a move's end or a frame.
+        #[arg(long, default_value_t = 60.0)]
+        timeout_s: f64,
+    },
+}
+
+/// `NxMxS` → inner corners and square size.
+fn parse_board(s: &str) -> anyhow::Result<([u32; 2], f64)> {
+    let parts: Vec<&str> = s.split('x').collect();
+    let bad = || {
+        anyhow::anyhow!(
+            "--board {s:?}: expected NxMxS, e.g. 9x6x0.025 (inner corners along x and y, square in m)"
+        )
+    };
+    if parts.len() != 3 {
+        return Err(bad());
+    }
+    let nx: u32 = parts[0].parse().map_err(|_| bad())?;
+    let ny: u32 = parts[1].parse().map_err(|_| bad())?;
+    let sq: f64 = parts[2].parse().map_err(|_| bad())?;
+    Ok(([nx, ny], sq))
+}
+
 #[derive(Args, Clone)]
 struct AppArgs {
     /// System configuration.
@@ -163,6 +225,11 @@ enum Cmd {
         /// object it has none for).
         #[arg(long, default_value_t = supervisor::app::task::UNKNOWN_HEIGHT_M)]
         object_height_m: f64,
+    },
+    /// Commissioning: calibrate the wrist camera on a running cell (issue 16 §2).
+    Calibrate {
+        #[command(subcommand)]
+        what: CalibrateCmd,
     },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
@@ -346,6 +413,62 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
             plotkit::save(&out, &map.to_svg())
                 .with_context(|| format!("unable to write {}", out.display()))?;
             println!("{}", serde_json::to_string(&map.summary())?);
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Calibrate {
+            what:
+                CalibrateCmd::Camera {
+                    config,
+                    ipc,
+                    board,
+                    board_center,
+                    board_yaw_rad,
+                    board_thickness_m,
+                    views,
+                    out,
+                    yes,
+                    settle_s,
+                    timeout_s,
+                },
+        } => {
+            let (inner_corners, square_m) = parse_board(&board)?;
+            let board = supervisor::calibrate::Board {
+                inner_corners,
+                square_m,
+                center_m: [board_center[0], board_center[1]],
+                yaw_rad: board_yaw_rad,
+                thickness_m: board_thickness_m,
+            };
+            if !(settle_s.is_finite() && (0.0..=10.0).contains(&settle_s)) {
+                anyhow::bail!("--settle-s {settle_s} is outside 0 ..= 10 s");
+            }
+            if !(timeout_s.is_finite() && timeout_s > 0.0) {
+                anyhow::bail!("--timeout-s {timeout_s} must be a positive number of seconds");
+            }
+            let r = supervisor::calibrate::run::calibrate_camera(
+                &supervisor::calibrate::run::CameraCalibrationOptions {
+                    config,
+                    ipc: ipc.setup(),
+                    board,
+                    views,
+                    out,
+                    yes,
+                    settle_s,
+                    timeout: std::time::Duration::from_secs_f64(timeout_s),
+                },
+            )?;
+            let c = &r.calibration;
+            println!(
+                "{}",
+                serde_json::json!({
+                    "calibration_file": r.calibration_file,
+                    "rms_px": c.rms_px,
+                    "views_used": c.per_view_rms_px.len(),
+                    "hand_eye_method": c.hand_eye[0].method,
+                    "fx": c.intrinsics.fx, "fy": c.intrinsics.fy,
+                    "cx": c.intrinsics.cx, "cy": c.intrinsics.cy,
+                })
+            );
             Ok(ExitCode::SUCCESS)
         }
         Cmd::IkBench {

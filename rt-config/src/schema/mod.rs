@@ -98,6 +98,18 @@ pub struct Config {
     /// The calibration file loaded over it (`[paths] calibration`), if any (not a TOML key).
     #[serde(skip)]
     pub calibration_source: Option<PathBuf>,
+    /// `[camera]` and `[cell]` as the file said before a calibration file was loaded over them
+    /// (not a TOML key): a simulator draws its perturbed truth from these, so a calibrated run
+    /// meets the same truth as the run it was calibrated on.
+    #[serde(skip)]
+    pub uncalibrated: Option<Box<UncalibratedCell>>,
+}
+
+/// See [`Config::uncalibrated`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct UncalibratedCell {
+    pub camera: CameraConfig,
+    pub cell: CellConfig,
 }
 
 impl Config {
@@ -119,7 +131,6 @@ impl Config {
             };
             let mut merged = cfg.with_calibration_file(&calib)?;
             merged.source = cfg.source;
-            merged.calibration_source = Some(calib);
             return Ok(merged);
         }
         Ok(cfg)
@@ -170,6 +181,12 @@ impl Config {
             .map_err(|e: toml::de::Error| parse_err(e.to_string()))?;
         merged.source = self.source.clone();
         merged.calibration_source = Some(file.clone());
+        merged.uncalibrated = Some(self.uncalibrated.clone().unwrap_or_else(|| {
+            Box::new(UncalibratedCell {
+                camera: self.camera.clone(),
+                cell: self.cell.clone(),
+            })
+        }));
         let issues = merged.issues();
         if issues.is_empty() {
             Ok(merged)
@@ -401,6 +418,8 @@ mod tests {
         assert_eq!(cal.cell.table.t_base_table.xyz_m[2], 0.004);
         assert_eq!(cal.cell.table.extent_m, base.cell.table.extent_m);
         assert_eq!(cal.cell.tray, base.cell.tray);
+        let before = cal.uncalibrated.as_deref().unwrap();
+        assert_eq!((&before.camera, &before.cell), (&base.camera, &base.cell));
         assert_ne!(cal.effective_sha256(), base.effective_sha256());
 
         let err = base

@@ -222,6 +222,17 @@ impl Task {
         }
     }
 
+    /// A straight free move to `pose` (the TCP, base frame), named `name`; commissioning moves
+    /// (calibration views, jogging) between poses well above the table.
+    pub fn move_to(&self, name: &str, pose: Isometry3<f64>) -> SequenceMove {
+        SequenceMove {
+            request: self.free_move(name, vec![(self.geo.sharp(pose), name)]),
+            contact: None,
+            ends_at_start: false,
+            thesis_moves: vec![],
+        }
+    }
+
     /// Straight up to travel height above `from` (a retreat that does not need the start pose).
     pub fn up(&self, from: &Isometry3<f64>, tallest_m: f64, lift_off: bool) -> SequenceMove {
         let up = SequenceGeometry::above(

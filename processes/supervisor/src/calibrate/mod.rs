@@ -12,9 +12,12 @@
 pub mod board;
 pub mod output;
 pub mod poses;
+pub mod run;
 pub mod solve;
 
 pub use board::{Board, detect_corners};
 pub use output::{calibration_toml, write_corner_picture};
 pub use poses::{CalibrationPose, PoseOptions, orient_corners, plan_poses, predict_corners};
 pub use solve::{Acceptance, Calibration, Intrinsics, Refusal, View, calibrate, table_from_board};
+#[cfg(test)]
+mod tests;
