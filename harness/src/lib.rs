@@ -15,6 +15,7 @@
 //!   its systemd unit's arguments; `tidyarm-sim cell` runs one until SIGINT/SIGTERM.
 
 pub mod bench;
+pub mod calibrate_cell;
 pub mod calibration;
 pub mod cell;
 pub mod eval;

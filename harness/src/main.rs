@@ -26,6 +26,10 @@ enum Cmd {
     Run(tidyarm_harness::run::RunArgs),
     /// Evaluate a method on scenarios with the simulator's renderer, judge and oracle.
     EvalGrasp(tidyarm_harness::eval::EvalArgs),
+    /// `supervisor calibrate camera` on a simulated cell with the chessboard on its table, then
+    /// the answer against the simulator's truth; calibration.toml/.md and
+    /// calibration-check.json in --out.
+    Calibrate(tidyarm_harness::calibrate_cell::CalibrateArgs),
     /// Camera and hand-eye calibration against perturbed simulator truths: the supervisor's
     /// pose planner, detector and solver on rendered views; eval-calibration.json/md in --out.
     EvalCalibration(tidyarm_harness::calibration::EvalCalibrationArgs),
@@ -49,6 +53,11 @@ fn run() -> anyhow::Result<()> {
     let cli: Cli = rt_config::cli::parse();
     match cli.cmd {
         Cmd::Cell(a) => tidyarm_harness::cell::cli::run(&a),
+        Cmd::Calibrate(a) => {
+            let r = tidyarm_harness::calibrate_cell::run(&a)?;
+            println!("{}", serde_json::to_string(&r)?);
+            Ok(())
+        }
         Cmd::EvalCalibration(a) => {
             let r = tidyarm_harness::calibration::run(&a)?;
             println!("{}", serde_json::to_string(&r)?);

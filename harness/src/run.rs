@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// OUT/sim-truth.json either way.
     #[arg(long, value_name = "SEED")]
     pub perturb: Option<u64>,
+    /// A calibration file (`tidyarm-sim calibrate`, `supervisor calibrate`) the cell's
+    /// configuration names (`[paths] calibration`): the planners and the supervisor use it.
+    #[arg(long, value_name = "FILE")]
+    pub calibration: Option<PathBuf>,
 }
 
 /// The grasp method (the supervisor's `--method`).
@@ -120,6 +124,16 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         opts = opts.prefix(p.clone());
     }
     opts.perturb = a.perturb;
+    if let Some(c) = &a.calibration {
+        let abs = std::path::absolute(c)?;
+        if !abs.is_file() {
+            bail!("the calibration file {} does not exist", abs.display());
+        }
+        opts.config_edits.push((
+            "paths.calibration".into(),
+            toml::Value::String(abs.to_string_lossy().into_owned()),
+        ));
+    }
     let mut label = a.scenario.to_string_lossy().into_owned();
     if let Some(seed) = a.seed {
         opts = opts.extra_args(
@@ -130,6 +144,9 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
     }
     if let Some(seed) = a.perturb {
         label = format!("{label}, truth perturbed by seed {seed}");
+    }
+    if let Some(c) = &a.calibration {
+        label = format!("{label}, calibration {}", c.display());
     }
     eprintln!(
         "tidyarm-sim: starting the simulated cell in {}",

@@ -57,7 +57,7 @@ enum CalibrateCmd {
         #[arg(long, default_value = "9x6x0.025")]
         board: String,
         /// Where the board's centre lies on the table, table frame `X,Y` (m).
-        #[arg(long, value_delimiter = ',', num_args = 2, default_values_t = [0.0, 0.0])]
+        #[arg(long, value_delimiter = ',', default_values_t = [0.0, 0.0], allow_negative_numbers = true)]
         board_center: Vec<f64>,
         /// The board's turn about the table normal (rad).
         #[arg(long, default_value_t = 0.0)]
@@ -432,6 +432,11 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                 },
         } => {
             let (inner_corners, square_m) = parse_board(&board)?;
+            if board_center.len() != 2 || !board_center.iter().all(|v| v.is_finite()) {
+                anyhow::bail!(
+                    "--board-center needs two numbers X,Y (m, table frame), got {board_center:?}"
+                );
+            }
             let board = supervisor::calibrate::Board {
                 inner_corners,
                 square_m,

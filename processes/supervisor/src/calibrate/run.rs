@@ -62,6 +62,14 @@ pub struct CameraCalibrationReport {
     pub calibration_file: PathBuf,
 }
 
+/// The first view's frame with its corners, for the picture.
+struct FirstFrame {
+    grey: Vec<u8>,
+    width: u32,
+    height: u32,
+    corners: Vec<[f64; 2]>,
+}
+
 /// Plans the views, shows them, asks (unless `yes`), moves and calibrates.
 pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibrationReport> {
     let cfg = Config::load(&opts.config)?;
@@ -132,7 +140,7 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     let arm = cfg.arm();
     let mut views = Vec::new();
     let mut captured = Vec::new();
-    let mut first_frame: Option<(Vec<u8>, u32, u32, Vec<[f64; 2]>)> = None;
+    let mut first_frame: Option<FirstFrame> = None;
     for (i, p) in poses.iter().enumerate() {
         let q0 = motion.latest().expect("a state arrived").q_msr_rad;
         let name = format!("calibration view {}", i + 1);
@@ -189,7 +197,12 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
         );
         if let Some(c) = &oriented {
             if first_frame.is_none() {
-                first_frame = Some((data.clone(), h.width, h.height, c.clone()));
+                first_frame = Some(FirstFrame {
+                    grey: data.clone(),
+                    width: h.width,
+                    height: h.height,
+                    corners: c.clone(),
+                });
             }
             views.push(View {
                 t_base_flange,
@@ -220,10 +233,8 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
         &Acceptance::default(),
     )
     .map_err(|e| anyhow!("calibration refused: {e}"))?;
-    let mut k = 0;
-    for c in captured.iter_mut().filter(|c| c.found) {
+    for (k, c) in captured.iter_mut().filter(|c| c.found).enumerate() {
         c.rms_px = calibration.per_view_rms_px.get(k).copied();
-        k += 1;
     }
     let table = table_from_board(
         &cfg.cell.table.t_base_table.isometry(),
@@ -244,13 +255,13 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
             opts.config.display()
         )
     })?;
-    if let Some((data, w, h, c)) = &first_frame {
+    if let Some(f) = &first_frame {
         super::write_corner_picture(
             &opts.out.join("calibration-corners.png"),
-            data,
-            *w,
-            *h,
-            c,
+            &f.grey,
+            f.width,
+            f.height,
+            &f.corners,
             opts.board.inner_corners,
         )?;
     }

@@ -209,7 +209,7 @@ pub fn calibrate(
     )?;
     let at = |m: &Mat, r: i32, c: i32| -> Result<f64, Refusal> { Ok(*m.at_2d::<f64>(r, c)?) };
     let d: Vec<f64> = (0..5)
-        .map(|i| dist.at::<f64>(i).map(|v| *v))
+        .map(|i| dist.at::<f64>(i).copied())
         .collect::<Result<_, _>>()?;
     let intrinsics = Intrinsics {
         width: initial.width,
@@ -361,10 +361,10 @@ fn rotation_diversity(views: &[View]) -> (f64, f64) {
     for (i, a) in views.iter().enumerate() {
         for b in &views[i + 1..] {
             let d = a.t_base_flange.rotation.inverse() * b.t_base_flange.rotation;
-            if d.angle() > 2f64.to_radians() {
-                if let Some(ax) = d.axis() {
-                    axes.push(ax.into_inner());
-                }
+            if d.angle() > 2f64.to_radians()
+                && let Some(ax) = d.axis()
+            {
+                axes.push(ax.into_inner());
             }
         }
     }
