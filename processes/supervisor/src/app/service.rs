@@ -250,6 +250,10 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         report: None,
     };
     let mut started = opts.mode == Mode::Serve;
+    // An operator's `start` while the servo does not yet command the robot (the KRC still
+    // switching to command mode, e.g. right after the cell came up): it takes effect once the
+    // servo commands, as run mode's start does; any other command cancels it.
+    let mut deferred_start: Option<(Instant, u64)> = None;
     let mut signal_taken = false;
     let slow_step = Duration::from_secs_f64(cfg.supervisor.lease_s / 4.0);
     loop {
@@ -309,6 +313,31 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 )));
             }
         }
+        let commanding = io
+            .motion
+            .state()
+            .is_some_and(|s| s.servo_mode == servo_mode::COMMAND);
+        if let Some((deadline, arg)) = deferred_start {
+            if commanding {
+                deferred_start = None;
+                match machine.command(
+                    shared_types::supervisor::OperatorCommandKind::Start,
+                    arg,
+                    &mut io,
+                ) {
+                    Ok(what) => tracing::info!("the servo commands the robot: start: {what}"),
+                    Err(why) => {
+                        tracing::warn!("the servo commands the robot, but start was refused: {why}")
+                    }
+                }
+            } else if Instant::now() > deadline {
+                deferred_start = None;
+                tracing::warn!(
+                    "start dropped: the servo did not command the robot within {:?} (is the KRC in command mode?)",
+                    opts.attach_timeout
+                );
+            }
+        }
         // Operator commands.
         loop {
             let active = match server.receive() {
@@ -320,7 +349,23 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 }
             };
             let c = *active.payload();
+            if c.kind().is_some() {
+                deferred_start = None;
+            }
             let reply = match c.kind() {
+                Some(shared_types::supervisor::OperatorCommandKind::Start) if !commanding => {
+                    tracing::info!(
+                        "command start from {:?}: deferred until the servo commands the robot",
+                        c.origin_text()
+                    );
+                    deferred_start = Some((Instant::now() + opts.attach_timeout, c.arg));
+                    CommandReply::new(
+                        c.request_id,
+                        true,
+                        machine.state().code(),
+                        "start: waiting for the servo to command the robot (the KRC's command mode); the run starts then",
+                    )
+                }
                 Some(kind) => {
                     tracing::info!("command {} from {:?}", kind.name(), c.origin_text());
                     match machine.command(kind, c.arg, &mut io) {
