@@ -8,4 +8,5 @@
 pub mod app;
 pub mod calibrate;
 pub mod ctl;
+pub mod jog;
 pub mod motion;

@@ -231,6 +231,33 @@ enum Cmd {
         #[command(subcommand)]
         what: CalibrateCmd,
     },
+    /// Commissioning: move the arm hold-to-run and teach the cell's poses (start, handover)
+    /// into the calibration file. Commands from stdin, one per line, repeated while held (a
+    /// terminal: keys, auto-repeat); see the module docs (`x± y± z± yaw± j1±..j7±`,
+    /// `goto start|handover`, `teach start|handover`, `where`, `quit`). On a real cell: KRC in
+    /// T1, enabling switch held.
+    Jog {
+        /// System configuration.
+        #[arg(long, default_value = "config/tidyarm.toml")]
+        config: PathBuf,
+        #[command(flatten)]
+        ipc: IpcArgs,
+        /// Where `teach` writes (default: the config's [paths] calibration).
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        /// TCP speed, m/s (at most 0.05).
+        #[arg(long, default_value_t = 0.03)]
+        speed_mps: f64,
+        /// Cartesian step, m (at most 0.010).
+        #[arg(long, default_value_t = 0.005)]
+        step_m: f64,
+        /// Joint step, rad (at most 0.05).
+        #[arg(long, default_value_t = 0.02)]
+        joint_step_rad: f64,
+        /// Seconds (wall) to wait for the servo's first state.
+        #[arg(long, default_value_t = 30.0)]
+        timeout_s: f64,
+    },
     /// Closed-form vs damped-least-squares IK on random reachable poses; prints JSON.
     IkBench {
         /// Config file (tool transform, limits).
@@ -474,6 +501,32 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     "cx": c.intrinsics.cx, "cy": c.intrinsics.cy,
                 })
             );
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Jog {
+            config,
+            ipc,
+            calibration,
+            speed_mps,
+            step_m,
+            joint_step_rad,
+            timeout_s,
+        } => {
+            if !(timeout_s.is_finite() && timeout_s > 0.0) {
+                anyhow::bail!("--timeout-s {timeout_s} must be a positive number of seconds");
+            }
+            supervisor::jog::run(&supervisor::jog::JogOptions {
+                config,
+                ipc: ipc.setup(),
+                calibration,
+                limits: supervisor::jog::JogLimits {
+                    speed_mps,
+                    step_m,
+                    joint_step_rad,
+                    ..Default::default()
+                },
+                timeout: std::time::Duration::from_secs_f64(timeout_s),
+            })?;
             Ok(ExitCode::SUCCESS)
         }
         Cmd::IkBench {

@@ -104,3 +104,66 @@ pub fn write_corner_picture(
     }
     Ok(())
 }
+
+/// The planned views as the nominal camera would see the board: one outline per view in the
+/// image (numbered in visiting order), so an operator sees the coverage of the image before the
+/// arm moves.
+pub fn poses_svg(
+    cfg: &rt_config::Config,
+    board: &super::Board,
+    poses: &[super::CalibrationPose],
+) -> String {
+    let (w, h) = (f64::from(cfg.camera.width), f64::from(cfg.camera.height));
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r##"<svg xmlns="http://www.w3.org/2000/svg" viewBox="-10 -30 {} {}" font-family="sans-serif" font-size="11">"##,
+        w + 20.0,
+        h + 40.0
+    );
+    let _ = writeln!(
+        s,
+        r##"<text x="0" y="-12">{} calibration views: the board's outline in the image as the config's camera predicts it</text>"##,
+        poses.len()
+    );
+    let _ = writeln!(
+        s,
+        r##"<rect x="0" y="0" width="{w}" height="{h}" fill="#f4f4f4" stroke="#333"/>"##
+    );
+    let [nx, ny] = [
+        board.inner_corners[0] as usize,
+        board.inner_corners[1] as usize,
+    ];
+    for (i, p) in poses.iter().enumerate() {
+        let Some(c) = super::predict_corners(cfg, board, &p.t_base_flange) else {
+            continue;
+        };
+        let corners = [c[0], c[nx - 1], c[nx * ny - 1], c[nx * (ny - 1)]];
+        let hue = (i * 360 / poses.len().max(1)) as u32;
+        let pts: Vec<String> = corners
+            .iter()
+            .map(|q| format!("{:.1},{:.1}", q[0], q[1]))
+            .collect();
+        let _ = writeln!(
+            s,
+            r##"<polygon points="{}" fill="hsl({hue},70%,50%)" fill-opacity="0.08" stroke="hsl({hue},70%,40%)" stroke-width="1.2"/>"##,
+            pts.join(" ")
+        );
+        let _ = writeln!(
+            s,
+            r##"<circle cx="{:.1}" cy="{:.1}" r="2.5" fill="hsl({hue},70%,40%)"/><text x="{:.1}" y="{:.1}" fill="hsl({hue},70%,30%)">{}</text>"##,
+            corners[0][0],
+            corners[0][1],
+            p.board_centre_px[0] - 4.0,
+            p.board_centre_px[1] + 4.0,
+            i + 1
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<text x="0" y="{}">dot: the board's first inner corner; number at the board's centre, in visiting order</text>"##,
+        h + 16.0
+    );
+    s.push_str("</svg>\n");
+    s
+}
