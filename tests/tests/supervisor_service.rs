@@ -556,3 +556,42 @@ fn supervisor_run_needs_no_simulator_beside_it() {
     r.drain();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn start_before_the_servo_commands_waits_for_command_mode_and_stop_cancels_it() {
+    // The servo never asks the KRL program for command mode: it mirrors in monitor mode.
+    let config = config_variant("svc_no_cmd", &[("servo", "request_command_mode", "false")]);
+    let mut r = Rig::start("svc_no_cmd", &config, Clock::Lockstep, Sup::Serve);
+    r.until_state("idle", Duration::from_secs(60));
+    let reply = r.command(K::Start);
+    assert_eq!(reply.accepted, 1, "{}", reply.reason_text());
+    assert!(
+        reply.reason_text().contains("waiting for the servo"),
+        "{}",
+        reply.reason_text()
+    );
+    // nothing moves and the machine stays idle while the servo does not command
+    let until = Instant::now() + Duration::from_secs(3);
+    while Instant::now() < until {
+        r.drain();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(r.last_status.map(|s| s.state_name()), Some("idle"));
+    assert!(
+        r.log.iter().all(|s| !s.is_moving() && s.active_id == 0),
+        "no motion was sent"
+    );
+    assert_eq!(r.command(K::Stop).accepted, 1);
+    assert!(
+        r.log_file()
+            .contains("deferred until the servo commands the robot"),
+        "{}",
+        r.log_file()
+    );
+    assert!(
+        !r.log_file().contains("MOTION_REJECTED"),
+        "{}",
+        r.log_file()
+    );
+    r.drain();
+}
