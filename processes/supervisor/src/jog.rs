@@ -348,14 +348,16 @@ pub fn run(opts: &JogOptions) -> Result<()> {
         MotionClientOptions::from_config(&cfg, "supervisor-jog").lease_s(lease),
     )?;
     let deadline = Instant::now() + opts.timeout;
-    while motion.latest().is_none() {
+    // `tick` needs a first state; until one came, only look for it (the clock runs meanwhile)
+    motion.release_clock();
+    while motion.poll().is_none() && motion.latest().is_none() {
         if Instant::now() > deadline {
             bail!(
                 "no robot state within {:?}: is fri-servo running on this prefix?",
                 opts.timeout
             );
         }
-        motion.tick(Duration::from_millis(5))?;
+        std::thread::sleep(Duration::from_millis(5));
     }
     let mut task = jog_task(&cfg, &opts.limits)?;
     let (input, _raw) = spawn_input();

@@ -127,14 +127,16 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     let frame_svc = open_camera_frame(&node)?;
     let frames = frame_subscriber(&frame_svc)?;
     let deadline = Instant::now() + opts.timeout;
-    while motion.latest().is_none() {
+    // `tick` needs a first state; until one came, only look for it (the clock runs meanwhile)
+    motion.release_clock();
+    while motion.poll().is_none() && motion.latest().is_none() {
         if Instant::now() > deadline {
             bail!(
                 "no robot state within {:?}: is fri-servo running on this prefix?",
                 opts.timeout
             );
         }
-        motion.tick(Duration::from_millis(5))?;
+        std::thread::sleep(Duration::from_millis(5));
     }
     let task = Task::from_config(&cfg)?;
     let arm = cfg.arm();
