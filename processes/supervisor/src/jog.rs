@@ -347,18 +347,12 @@ pub fn run(opts: &JogOptions) -> Result<()> {
         &node,
         MotionClientOptions::from_config(&cfg, "supervisor-jog").lease_s(lease),
     )?;
-    let deadline = Instant::now() + opts.timeout;
-    // `tick` needs a first state; until one came, only look for it (the clock runs meanwhile)
-    motion.release_clock();
-    while motion.poll().is_none() && motion.latest().is_none() {
-        if Instant::now() > deadline {
-            bail!(
-                "no robot state within {:?}: is fri-servo running on this prefix?",
-                opts.timeout
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    motion.wait_until(opts.timeout, |_| true).with_context(|| {
+        format!(
+            "no robot state within {:?}: is fri-servo running on this prefix?",
+            opts.timeout
+        )
+    })?;
     let mut task = jog_task(&cfg, &opts.limits)?;
     let (input, _raw) = spawn_input();
     eprintln!(

@@ -127,17 +127,12 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     let frame_svc = open_camera_frame(&node)?;
     let frames = frame_subscriber(&frame_svc)?;
     let deadline = Instant::now() + opts.timeout;
-    // `tick` needs a first state; until one came, only look for it (the clock runs meanwhile)
-    motion.release_clock();
-    while motion.poll().is_none() && motion.latest().is_none() {
-        if Instant::now() > deadline {
-            bail!(
-                "no robot state within {:?}: is fri-servo running on this prefix?",
-                opts.timeout
-            );
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    motion.wait_until(opts.timeout, |_| true).with_context(|| {
+        format!(
+            "no robot state within {:?}: is fri-servo running on this prefix?",
+            opts.timeout
+        )
+    })?;
     let task = Task::from_config(&cfg)?;
     let arm = cfg.arm();
     let mut views = Vec::new();
