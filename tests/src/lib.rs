@@ -108,6 +108,13 @@ pub fn bins(list: &[(&str, &str)]) -> Vec<PathBuf> {
 /// `tidyarm-sim`, with every process it starts for a cell with the supervisor attached built
 /// beside it (fri-servo, robot-sim, camera-grabber, planner, supervisor).
 pub fn harness_with_cell_binaries() -> PathBuf {
+    cell_binaries();
+    bin("tidyarm-harness", "tidyarm-sim")
+}
+
+/// Builds the cell's processes and the supervisor (what `SimCell` and an attached supervisor
+/// start), once per test process.
+pub fn cell_binaries() {
     for p in [
         "fri-servo",
         "robot-sim",
@@ -117,7 +124,6 @@ pub fn harness_with_cell_binaries() -> PathBuf {
     ] {
         let _ = bin(p, p);
     }
-    bin("tidyarm-harness", "tidyarm-sim")
 }
 
 /// A unique iceoryx2 prefix for one test.

@@ -5,23 +5,11 @@
 use std::io::Write as _;
 use std::process::{Command, Stdio};
 use tidyarm_harness::calibrate_cell::{self, CalibrateArgs};
-use tidyarm_tests::{bin, config_path, repo_root, temp_path, unique_prefix};
-
-fn binaries() {
-    for (pkg, name) in [
-        ("fri-servo", "fri-servo"),
-        ("robot-sim", "robot-sim"),
-        ("camera-grabber", "camera-grabber"),
-        ("planner", "planner"),
-        ("supervisor", "supervisor"),
-    ] {
-        let _ = bin(pkg, name);
-    }
-}
+use tidyarm_tests::{bin, cell_binaries, config_path, repo_root, temp_path, unique_prefix};
 
 #[test]
 fn calibrate_camera_on_a_perturbed_simulated_cell_recovers_its_truth() {
-    binaries();
+    cell_binaries();
     let out = temp_path(&format!("{}cal", unique_prefix("calib_cam")));
     let _ = std::fs::remove_dir_all(&out);
     let check = calibrate_cell::run(&CalibrateArgs {

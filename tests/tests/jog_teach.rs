@@ -11,7 +11,7 @@ use shared_types::ipc::create_node;
 use shared_types::services::open_robot_state;
 use shared_types::state::RobotState;
 use tidyarm_harness::cell::{SimCell, SimCellOptions};
-use tidyarm_tests::{bin, config_path, repo_root, temp_path, unique_prefix};
+use tidyarm_tests::{bin, cell_binaries, config_path, repo_root, temp_path, unique_prefix};
 
 struct Jog {
     child: std::process::Child,
@@ -61,15 +61,7 @@ fn q(v: &serde_json::Value) -> [f64; 7] {
 
 #[test]
 fn jog_is_hold_to_run_and_taught_poses_reload_and_are_reached() {
-    for (pkg, name) in [
-        ("fri-servo", "fri-servo"),
-        ("robot-sim", "robot-sim"),
-        ("camera-grabber", "camera-grabber"),
-        ("planner", "planner"),
-        ("supervisor", "supervisor"),
-    ] {
-        let _ = bin(pkg, name);
-    }
+    cell_binaries();
     let prefix = unique_prefix("jog");
     let out = temp_path(&format!("{prefix}jog"));
     let _ = std::fs::remove_dir_all(&out);

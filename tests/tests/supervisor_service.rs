@@ -18,20 +18,9 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tidyarm_client::procgroup::ManagedChild;
 use tidyarm_harness::cell::{Clock, SimCell, SimCellOptions};
-use tidyarm_tests::{bin, config_path, config_variant, repo_root, temp_path, unique_prefix};
-
-/// Builds every binary the cell and the supervisor need (once per test process).
-fn binaries() {
-    for (pkg, name) in [
-        ("fri-servo", "fri-servo"),
-        ("robot-sim", "robot-sim"),
-        ("camera-grabber", "camera-grabber"),
-        ("planner", "planner"),
-        ("supervisor", "supervisor"),
-    ] {
-        let _ = bin(pkg, name);
-    }
-}
+use tidyarm_tests::{
+    bin, cell_binaries, config_path, config_variant, repo_root, temp_path, unique_prefix,
+};
 
 struct Rig {
     // Dropped first: the supervisor stops before the cell it is attached to.
@@ -57,7 +46,7 @@ enum Sup<'a> {
 
 impl Rig {
     fn start(tag: &str, config: &Path, clock: Clock, sup: Sup<'_>) -> Rig {
-        binaries();
+        cell_binaries();
         let prefix = unique_prefix(tag);
         let out = temp_path(&format!("{prefix}svc"));
         let _ = std::fs::remove_dir_all(&out);
@@ -522,7 +511,7 @@ fn ctl_stop_stops_the_arm_through_robot_stop_while_the_supervisor_is_sigstopped(
 
 #[test]
 fn supervisor_run_needs_no_simulator_beside_it() {
-    binaries();
+    cell_binaries();
     // The supervisor binary alone in a folder: it cannot start a cell, only attach to one.
     let dir = temp_path(&format!("{}lonely", unique_prefix("svc_lonely")));
     std::fs::create_dir_all(&dir).unwrap();
