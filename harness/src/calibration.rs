@@ -183,7 +183,7 @@ pub fn run(args: &EvalCalibrationArgs) -> Result<Vec<SeedResult>> {
                 board.inner_corners,
             )?;
         }
-        let initial = calibrate::Intrinsics::of(&cfg.camera);
+        let initial = cfg.camera.intrinsics();
         let result = calibrate::calibrate(&views, &board, &initial, &Default::default());
         let true_cam = &truth_cfg.sim.camera;
         let true_he = true_cam.t_flange_camera.isometry();

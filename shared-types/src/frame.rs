@@ -112,8 +112,8 @@ pub const FRAME_JOINTS_VALID: u32 = 1;
 /// `FrameHeader::flags`: `t_base_camera` holds the camera pose at capture.
 pub const FRAME_POSE_VALID: u32 = 2;
 
-/// The user header of every frame.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+/// The user header of every frame (serde: how a recording keeps it, every field exactly).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize, serde::Deserialize)]
 #[type_name("tidyarm::v1::FrameHeader")]
 #[repr(C)]
 pub struct FrameHeader {

@@ -1,6 +1,7 @@
 //! Everything two or more tidyarm processes must agree on: payload types, service names and their
 //! openers, units, codecs and the robot/cell model.
 
+pub mod camera;
 pub mod clock;
 pub mod frame;
 pub mod fri;

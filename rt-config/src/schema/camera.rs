@@ -97,6 +97,19 @@ impl Default for CameraConfig {
 }
 
 impl CameraConfig {
+    /// The intrinsics and distortion of this camera.
+    pub fn intrinsics(&self) -> shared_types::camera::Intrinsics {
+        shared_types::camera::Intrinsics {
+            width: self.width,
+            height: self.height,
+            fx: self.fx,
+            fy: self.fy,
+            cx: self.cx,
+            cy: self.cy,
+            dist: self.dist,
+        }
+    }
+
     /// The parsed `source` (the default when absent). Validation has checked it, so on a loaded
     /// configuration this fails only for a value set after loading.
     pub fn source(&self) -> Result<CameraSource, CameraSourceError> {

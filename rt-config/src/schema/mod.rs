@@ -11,6 +11,7 @@ mod limits;
 mod motion;
 mod place;
 mod realtime;
+mod recorder;
 mod servo;
 mod sim;
 mod supervisor;
@@ -26,6 +27,7 @@ pub use limits::LimitsConfig;
 pub use motion::MotionConfig;
 pub use place::PlaceConfig;
 pub use realtime::{RealtimeConfig, RtPolicy};
+pub use recorder::RecorderConfig;
 pub use servo::{ControlMode, DEFAULT_COLLISION_FORCE_N, ServoConfig, WrenchFrame};
 pub use sim::{
     ClockMode, ContactsConfig, CorruptMode, FaultConfig, FaultEvent, FaultKind, FaultKnob,
@@ -92,6 +94,7 @@ pub struct Config {
     pub place: PlaceConfig,
     pub motion: MotionConfig,
     pub supervisor: SupervisorConfig,
+    pub recorder: RecorderConfig,
     /// The file this configuration was read from (not a TOML key).
     #[serde(skip)]
     pub source: Option<PathBuf>,
@@ -246,6 +249,8 @@ impl Config {
             .validate(&mut Checker::new(&mut issues, "motion"));
         self.supervisor
             .validate(&mut Checker::new(&mut issues, "supervisor"));
+        self.recorder
+            .validate(&mut Checker::new(&mut issues, "recorder"));
         issues
     }
 

@@ -10,7 +10,6 @@ use serde::Serialize;
 use shared_types::kinematics::JointVector;
 
 use super::board::Board;
-use super::solve::Intrinsics;
 
 /// How the views are chosen.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -78,7 +77,7 @@ pub fn predict_corners(
     board: &Board,
     t_base_flange: &Isometry3<f64>,
 ) -> Option<Vec<[f64; 2]>> {
-    let k = Intrinsics::of(&cfg.camera);
+    let k = cfg.camera.intrinsics();
     let t_cam_board = (t_base_flange * cfg.camera.t_flange_camera.isometry()).inverse()
         * nominal_board(cfg, board);
     board
@@ -151,7 +150,7 @@ pub fn plan_poses(cfg: &Config, board: &Board, opts: &PoseOptions) -> Vec<Calibr
     let start_cam = arm.fk_flange(&cfg.cell.start_q_rad) * t_flange_cam;
     let x_start = start_cam.rotation * Vector3::x();
     let half = board.centre().coords;
-    let k = Intrinsics::of(&cfg.camera);
+    let k = cfg.camera.intrinsics();
     let (w, h) = (f64::from(k.width), f64::from(k.height));
     let tool_tips = tool_points(cfg);
 

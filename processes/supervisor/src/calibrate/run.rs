@@ -20,7 +20,7 @@ use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus};
 
 use super::board::{Board, detect_corners};
 use super::poses::{CalibrationPose, PoseOptions, orient_corners, plan_poses, predict_corners};
-use super::solve::{Acceptance, Calibration, Intrinsics, View, calibrate, table_from_board};
+use super::solve::{Acceptance, Calibration, View, calibrate, table_from_board};
 use crate::app::task::Task;
 
 /// What `calibrate camera` is asked to do.
@@ -226,7 +226,7 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     let calibration = calibrate(
         &views,
         &opts.board,
-        &Intrinsics::of(&cfg.camera),
+        &cfg.camera.intrinsics(),
         &Acceptance::default(),
     )
     .map_err(|e| anyhow!("calibration refused: {e}"))?;

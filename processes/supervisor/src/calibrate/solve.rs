@@ -2,7 +2,7 @@
 //! the hand-eye transform (`calibrateHandEye` by Tsai, Park and Daniilidis, chosen by how well
 //! each makes the board stand still in the base frame), and the board's pose, so the table plane.
 
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use opencv::core::{self, Mat, Point2f, Point3f, Size, TermCriteria, Vector};
 use opencv::prelude::*;
 use serde::Serialize;
@@ -17,47 +17,8 @@ pub struct View {
     pub corners: Vec<[f64; 2]>,
 }
 
-/// The intrinsics a calibration starts from (the config's `[camera]`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-    /// k1, k2, p1, p2, k3.
-    pub dist: [f64; 5],
-}
-
-impl Intrinsics {
-    /// `[camera]`'s intrinsics.
-    pub fn of(c: &rt_config::CameraConfig) -> Self {
-        Self {
-            width: c.width,
-            height: c.height,
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            dist: c.dist,
-        }
-    }
-
-    /// Pixel of a point in camera coordinates (Brown–Conrady, as OpenCV's `projectPoints`).
-    pub fn project(&self, p: &Point3<f64>) -> Option<[f64; 2]> {
-        if p.z <= 1e-6 {
-            return None;
-        }
-        let (x, y) = (p.x / p.z, p.y / p.z);
-        let [k1, k2, p1, p2, k3] = self.dist;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-        Some([self.fx * xd + self.cx, self.fy * yd + self.cy])
-    }
-}
+/// The intrinsics a calibration starts from (the config's `[camera]`) and finds.
+pub use shared_types::camera::Intrinsics;
 
 /// A hand-eye method's answer and how well it fits.
 #[derive(Debug, Clone, PartialEq, Serialize)]

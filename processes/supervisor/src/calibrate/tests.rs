@@ -20,7 +20,7 @@ struct Truth {
 }
 
 fn truth(cfg: &rt_config::Config, board: &Board) -> Truth {
-    let mut k = Intrinsics::of(&cfg.camera);
+    let mut k = cfg.camera.intrinsics();
     k.fx *= 1.025;
     k.fy *= 1.024;
     k.cx += 6.0;
@@ -87,13 +87,8 @@ fn the_planned_views_recover_a_known_camera_hand_eye_and_board() {
     let t = truth(&cfg, &board);
     let flanges: Vec<_> = poses.iter().map(|p| p.t_base_flange).collect();
     let v = views(&t, &board, &flanges, 0.1, 1);
-    let cal = calibrate(
-        &v,
-        &board,
-        &Intrinsics::of(&cfg.camera),
-        &Acceptance::default(),
-    )
-    .unwrap_or_else(|e| panic!("{e}"));
+    let cal = calibrate(&v, &board, &cfg.camera.intrinsics(), &Acceptance::default())
+        .unwrap_or_else(|e| panic!("{e}"));
     assert!(cal.rms_px < 0.2, "rms {}", cal.rms_px);
     assert!(
         (cal.intrinsics.fx / t.k.fx - 1.0).abs() < 0.003,
@@ -148,7 +143,7 @@ fn too_few_views_or_one_turn_axis_is_refused() {
     let e = calibrate(
         &few,
         &board,
-        &Intrinsics::of(&cfg.camera),
+        &cfg.camera.intrinsics(),
         &Acceptance::default(),
     );
     assert!(
@@ -172,7 +167,7 @@ fn too_few_views_or_one_turn_axis_is_refused() {
     let e = calibrate(
         &flat,
         &board,
-        &Intrinsics::of(&cfg.camera),
+        &cfg.camera.intrinsics(),
         &Acceptance::default(),
     );
     assert!(
@@ -188,7 +183,7 @@ fn too_few_views_or_one_turn_axis_is_refused() {
     let e = calibrate(
         &one_axis,
         &board,
-        &Intrinsics::of(&cfg.camera),
+        &cfg.camera.intrinsics(),
         &Acceptance::default(),
     );
     assert!(

@@ -1255,6 +1255,10 @@ pub(super) fn carry_of(e: &LedgerEntry) -> Carry {
 fn grasp_summary(r: &GraspResponse, two_frames: bool) -> serde_json::Value {
     serde_json::json!({
         "request_id": r.request_id,
+        // what a re-plan of the recorded frames needs (`eval-recorded`)
+        "frame_seq": r.frame_seq,
+        "frame2_seq": r.frame2_seq,
+        "method": r.method,
         "status": format!("{:?}", r.status()),
         "reason": r.reason_text(),
         "two_frames": two_frames,
