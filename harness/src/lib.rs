@@ -21,4 +21,5 @@ pub mod cell;
 pub mod eval;
 pub mod faults;
 pub mod motion;
+pub mod recorded;
 pub mod run;

@@ -33,6 +33,10 @@ enum Cmd {
     /// Camera and hand-eye calibration against perturbed simulator truths: the supervisor's
     /// pose planner, detector and solver on rendered views; eval-calibration.json/md in --out.
     EvalCalibration(tidyarm_harness::calibration::EvalCalibrationArgs),
+    /// Re-plan every grasp request of a recording (recorder, `run --record`) from its recorded
+    /// frames with the planner's answering code and the recorded configuration; prints the
+    /// differences from the recorded answers (JSON). --expect-identical: differences fail.
+    EvalRecorded(tidyarm_harness::recorded::EvalRecordedArgs),
     /// Single-threaded planning benchmark (1 and 6 objects, both methods, serve round trip, Python).
     BenchGrasp(tidyarm_harness::bench::BenchArgs),
     /// Plan and execute the thesis's motion sequence (on a simulated cell through fri-servo, or
@@ -91,6 +95,20 @@ fn run() -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::EvalGrasp(a) => tidyarm_harness::eval::run_cli(&a),
+        Cmd::EvalRecorded(a) => {
+            let r = tidyarm_harness::recorded::run_cli(&a)?;
+            println!("{}", serde_json::to_string(&r)?);
+            if a.expect_identical && r.identical != r.requests {
+                anyhow::bail!(
+                    "{} of {} recorded grasp requests did not re-plan identically ({} differ, {} skipped)",
+                    r.requests - r.identical,
+                    r.requests,
+                    r.differing,
+                    r.skipped
+                );
+            }
+            Ok(())
+        }
         Cmd::BenchGrasp(a) => tidyarm_harness::bench::run(&a),
         Cmd::MotionBench(a) => {
             let r = tidyarm_harness::motion::bench::run_cli(&a)?;

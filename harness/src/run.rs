@@ -9,7 +9,7 @@ use anyhow::{Context, Result, anyhow, bail};
 use clap::Args;
 use shared_types::ipc::create_node;
 use shared_types::supervisor::{SupervisorStatus, open_supervisor_status};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 use tidyarm_client::procgroup::ManagedChild;
@@ -56,6 +56,10 @@ pub struct RunArgs {
     /// configuration names (`[paths] calibration`): the planners and the supervisor use it.
     #[arg(long, value_name = "FILE")]
     pub calibration: Option<PathBuf>,
+    /// Run the recorder with the cell: MCAP files in OUT/recordings (linked from the report),
+    /// the live Foxglove view on a free port of 127.0.0.1 (printed when the cell is up).
+    #[arg(long)]
+    pub record: bool,
 }
 
 /// The grasp method (the supervisor's `--method`).
@@ -124,6 +128,11 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         opts = opts.prefix(p.clone());
     }
     opts.perturb = a.perturb;
+    opts.recorder = a.record;
+    if a.record {
+        // a recording of an earlier run in this folder would be mistaken for this one's
+        let _ = std::fs::remove_dir_all(out.join(crate::cell::config::RECORDINGS));
+    }
     if let Some(c) = &a.calibration {
         let abs = std::path::absolute(c)?;
         if !abs.is_file() {
@@ -153,6 +162,12 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         out.display()
     );
     let mut cell = SimCell::start(opts)?;
+    if let (Some(port), Some(file)) = (cell.live_port(), cell.recording()) {
+        eprintln!(
+            "tidyarm-sim: recording to {}; live view: Foxglove → open connection → ws://127.0.0.1:{port}",
+            file.display()
+        );
+    }
     let mut args: Vec<String> = vec![
         "run".into(),
         "--config".into(),
@@ -247,6 +262,7 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         }
         last = Some(s);
     }
+    let recordings = a.record.then(|| cell.recordings_dir());
     drop(cell);
     let report = out.join("report.json");
     let text = std::fs::read_to_string(&report).with_context(|| {
@@ -255,7 +271,11 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
             out.join("supervisor.log").display()
         )
     })?;
-    let json: serde_json::Value = serde_json::from_str(&text)?;
+    let mut json: serde_json::Value = serde_json::from_str(&text)?;
+    if let Some(dir) = recordings {
+        let rec = link_recordings(&dir, &out)?;
+        json["recording"] = rec;
+    }
     if !status.success() {
         eprintln!(
             "tidyarm-sim: the supervisor exited ({status}); the run ended with {}; see {}",
@@ -264,4 +284,53 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         );
     }
     Ok(json)
+}
+
+/// Summarises the recorder's files (sizes, channels, MB per minute of robot time) and appends
+/// their links to `report.md`; the summary.
+fn link_recordings(dir: &Path, out: &Path) -> Result<serde_json::Value> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("unable to list the recordings in {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    let mut summaries = Vec::new();
+    let mut lines = vec![
+        String::new(),
+        "## Recording".to_string(),
+        String::new(),
+        "Open in Foxglove or Lichtblick (no plugin: Foxglove schemas; the arm is \
+         `description/lbr4_pg70.urdf`). `recorder info FILE` lists the channels, \
+         `tidyarm-sim eval-recorded FILE` re-plans every recorded grasp request."
+            .to_string(),
+        String::new(),
+        "| file | MB | robot time s | MB per minute | frames | grasp plans |".to_string(),
+        "|---|---|---|---|---|---|".to_string(),
+    ];
+    for f in &files {
+        let r = recorder::read::Recording::open(f)?;
+        let s = r.summary_json();
+        let rel = f.strip_prefix(out).unwrap_or(f);
+        lines.push(format!(
+            "| [{}]({}) | {:.1} | {:.1} | {:.1} | {} | {} |",
+            rel.display(),
+            rel.display(),
+            r.bytes as f64 / 1e6,
+            r.duration_s(),
+            s["mb_per_minute"].as_f64().unwrap_or(0.0),
+            r.frames.len(),
+            r.grasp_plans().count(),
+        ));
+        summaries.push(s);
+    }
+    let md = out.join("report.md");
+    if md.exists() {
+        let mut text = std::fs::read_to_string(&md)
+            .with_context(|| format!("unable to read {}", md.display()))?;
+        text.push_str(&lines.join("\n"));
+        text.push('\n');
+        std::fs::write(&md, text).with_context(|| format!("unable to write {}", md.display()))?;
+    }
+    Ok(serde_json::Value::Array(summaries))
 }

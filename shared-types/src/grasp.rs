@@ -179,6 +179,37 @@ impl Default for GraspResponse {
 }
 
 impl GraspResponse {
+    /// The body of the supervisor's `grasp_plan` event (`supervisor/events`): what a recorder
+    /// keeps of a plan and what a re-plan of its recorded frames is compared with. `frame_seq`,
+    /// `frame2_seq` and `method` say how to ask again; `two_frames` whether the request named a
+    /// second frame.
+    pub fn summary_json(&self, two_frames: bool) -> serde_json::Value {
+        serde_json::json!({
+            "request_id": self.request_id,
+            "frame_seq": self.frame_seq,
+            "frame2_seq": self.frame2_seq,
+            "method": self.method,
+            "status": format!("{:?}", self.status()),
+            "reason": self.reason_text(),
+            "two_frames": two_frames,
+            "n_objects": self.n_objects,
+            "selected_object": self.selected_object,
+            "selected": {
+                "x_m": self.selected.x_m,
+                "y_m": self.selected.y_m,
+                "yaw_rad": self.selected.yaw_rad,
+                "opening_m": self.selected.opening_m,
+                "score": self.selected.score,
+            },
+            "objects": self.objects().iter().map(|o| serde_json::json!({
+                "box_table_m": o.box_table_m,
+                "height_m": if o.height_m.is_finite() { Some(o.height_m) } else { None },
+                "n_candidates": o.n_candidates,
+            })).collect::<Vec<_>>(),
+            "total_ms": self.total_ms,
+        })
+    }
+
     /// Sets the reason (truncated at a character boundary).
     pub fn set_reason(&mut self, text: &str) {
         self.reason = [0; GRASP_REASON_BYTES];

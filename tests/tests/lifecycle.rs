@@ -326,6 +326,7 @@ fn lifecycle_install_systemd_writes_the_cells_values_and_identical_exec_lines() 
         ("tidyarm-camera-grabber.service", "camera-grabber run"),
         ("tidyarm-planner.service", "planner serve"),
         ("tidyarm-supervisor.service", "supervisor serve"),
+        ("tidyarm-recorder.service", "recorder record"),
     ] {
         let text = std::fs::read_to_string(units.join(unit)).unwrap();
         let lines: Vec<&str> = text

@@ -17,6 +17,8 @@ use std::path::{Path, PathBuf};
 pub const CELL_CONFIG: &str = "cell.toml";
 /// The file name of the PG70 pseudo-terminal link inside the cell's folder.
 pub const PTY_LINK: &str = "pg70.pty";
+/// The recorder's folder in the cell's folder.
+pub const RECORDINGS: &str = "recordings";
 /// The tray ledger of the cell's supervisor (the simulated tray starts empty with the cell).
 pub const LEDGER: &str = "ledger.jsonl";
 /// Where the cell's `supervisor serve` writes its run reports.
@@ -150,6 +152,13 @@ pub fn write_cell_config_with(
         "supervisor.reports_dir",
         toml::Value::String(out.join(REPORTS).to_string_lossy().into_owned()),
     )?;
+    // the recorder (when the cell runs one) records into the cell's folder, its live view on a
+    // free port of 127.0.0.1 (cells run side by side)
+    set(
+        "recorder.dir",
+        toml::Value::String(out.join(RECORDINGS).to_string_lossy().into_owned()),
+    )?;
+    set("recorder.live_port", toml::Value::Integer(0))?;
     set(
         "paths.datasets",
         toml::Value::String(datasets.to_string_lossy().into_owned()),

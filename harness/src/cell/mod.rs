@@ -10,6 +10,7 @@
 //! | `robot-sim` | `robot-sim run --config OUT/cell.toml [--scenario S] --clock lockstep\|realtime --stats-out OUT/sim-stats.json --trace-out OUT/sim-trace.bin --truth-out OUT/scene-truth.json --sim-truth-out OUT/sim-truth.json [--perturb SEED]` (it has no unit: these are the harness's own; the trace is the arm's true trajectory, the truth where every object ended) | it prints `{"krc_port": N}` and `{"gripper_pty": PATH}` and `OUT/pg70.pty` links to it |
 //! | `camera-grabber` | `ExecStart=` of `tidyarm-camera-grabber.service`, its `--source` replaced by `sim` (or, once the unit names none, `[camera] source = "sim"` in `cell.toml`) | one of its nodes publishes on `camera/frame` |
 //! | `planner` | `ExecStart=` of `tidyarm-planner.service` | one of its nodes serves `planner/grasp` |
+//! | `recorder` (with [`SimCellOptions::recorder`]) | `ExecStart=` of `tidyarm-recorder.service`; `cell.toml` points `[recorder] dir` at `OUT/recordings` and its live view at a free port | it prints `{"recording": PATH, "live_port": N}` |
 //!
 //! Every child gets the cell's iceoryx2 prefix in `TIDYARM_IPC_PREFIX` and its iceoryx2 config
 //! in `TIDYARM_ICEORYX2_CONFIG` (the units' `--prefix` is dropped, their `/etc/tidyarm/` paths
@@ -85,10 +86,12 @@ pub enum CellProcess {
     CameraGrabber,
     /// `planner serve`.
     Planner,
+    /// `recorder record` (only with [`SimCellOptions::recorder`]).
+    Recorder,
 }
 
 impl CellProcess {
-    /// Every process, in start order.
+    /// Every process a cell always starts, in start order (the recorder is optional and last).
     pub const ALL: [CellProcess; 4] = [
         CellProcess::FriServo,
         CellProcess::RobotSim,
@@ -103,6 +106,7 @@ impl CellProcess {
             CellProcess::RobotSim => "robot-sim",
             CellProcess::CameraGrabber => "camera-grabber",
             CellProcess::Planner => "planner",
+            CellProcess::Recorder => "recorder",
         }
     }
 }
@@ -118,10 +122,11 @@ impl std::str::FromStr for CellProcess {
     fn from_str(s: &str) -> Result<Self, String> {
         Self::ALL
             .into_iter()
+            .chain([CellProcess::Recorder])
             .find(|p| p.name() == s)
             .ok_or_else(|| {
                 format!(
-                    "unknown cell process {s:?}; one of {}",
+                    "unknown cell process {s:?}; one of {}, recorder",
                     Self::ALL.map(CellProcess::name).join(", ")
                 )
             })
@@ -159,6 +164,8 @@ pub struct SimCellOptions {
     /// robot-sim's `--perturb`: its truth (camera, hand-eye, table, tray) drawn away from the
     /// config by this seed. The effective truth is in `OUT/sim-truth.json` either way.
     pub perturb: Option<u64>,
+    /// Start the recorder too (its unit's command line): `OUT/recordings/*.mcap` and a live view.
+    pub recorder: bool,
 }
 
 impl SimCellOptions {
@@ -177,7 +184,13 @@ impl SimCellOptions {
             extra_args: Vec::new(),
             config_edits: Vec::new(),
             perturb: None,
+            recorder: false,
         }
+    }
+    /// Starts the recorder with the cell.
+    pub fn recorder(mut self, on: bool) -> Self {
+        self.recorder = on;
+        self
     }
     /// Sets robot-sim's scenario.
     pub fn scenario(mut self, s: impl Into<PathBuf>) -> Self {
@@ -313,6 +326,8 @@ pub struct SimCell {
     gripper_pty: PathBuf,
     ready_timeout: Duration,
     bin_dir: PathBuf,
+    live_port: Option<u16>,
+    recording: Option<PathBuf>,
 }
 
 fn io(action: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> CellError {
@@ -346,6 +361,11 @@ impl SimCell {
         let mut servo = parse(unit::shipped::FRI_SERVO)?;
         let mut grabber = parse(unit::shipped::CAMERA_GRABBER)?;
         let planner = parse(unit::shipped::PLANNER)?;
+        let recorder = if opts.recorder {
+            Some(parse(unit::shipped::RECORDER)?)
+        } else {
+            None
+        };
         let source_in_config = !grabber.replace_value("--source", "sim");
         let cell =
             write_cell_config_with(&opts.config, &out, source_in_config, &opts.config_edits)?;
@@ -396,12 +416,16 @@ impl SimCell {
             sim_args.extend(["--perturb".to_string(), seed.to_string()]);
         }
         let mut commands = Vec::new();
-        for (p, u) in [
+        let mut processes = vec![
             (CellProcess::FriServo, Some(servo)),
             (CellProcess::RobotSim, None),
             (CellProcess::CameraGrabber, Some(grabber)),
             (CellProcess::Planner, Some(planner)),
-        ] {
+        ];
+        if let Some(r) = recorder {
+            processes.push((CellProcess::Recorder, Some(r)));
+        }
+        for (p, u) in processes {
             let (exe, mut args) = match u {
                 Some(u) => u.resolve(&subst)?,
                 None => (
@@ -440,6 +464,8 @@ impl SimCell {
             out,
             krc_port: 0,
             gripper_pty: PathBuf::new(),
+            live_port: None,
+            recording: None,
             ready_timeout: opts.ready_timeout,
             bin_dir: bin_dir.clone(),
             cell,
@@ -481,6 +507,7 @@ impl SimCell {
             CellProcess::RobotSim => self.wait_sim(timeout),
             CellProcess::CameraGrabber => self.wait_port(p, timeout),
             CellProcess::Planner => self.wait_port(p, timeout),
+            CellProcess::Recorder => self.wait_recorder(timeout),
         };
         r.map_err(|source| CellError::NotReady {
             process: p,
@@ -521,6 +548,33 @@ impl SimCell {
             .map_err(|_| ReadyError::Unexpected(format!("krc_port {krc} is not a port")))?;
         self.gripper_pty = pty;
         Ok(())
+    }
+
+    fn wait_recorder(&mut self, timeout: Duration) -> Result<(), ReadyError> {
+        let c = self.group.get_mut(self.id(CellProcess::Recorder));
+        let rec = c.wait_json_key("recording", timeout)?;
+        let path = rec.as_str().map(PathBuf::from).ok_or_else(|| {
+            ReadyError::Unexpected(format!("it printed recording = {rec}, not a path"))
+        })?;
+        let port = c.wait_json_key("live_port", timeout)?;
+        self.live_port = port.as_u64().and_then(|p| u16::try_from(p).ok());
+        self.recording = Some(path);
+        Ok(())
+    }
+
+    /// The recorder's first file (with [`SimCellOptions::recorder`]).
+    pub fn recording(&self) -> Option<&Path> {
+        self.recording.as_deref()
+    }
+
+    /// The folder of the recorder's files.
+    pub fn recordings_dir(&self) -> PathBuf {
+        self.out.join(config::RECORDINGS)
+    }
+
+    /// The recorder's live view port on 127.0.0.1 (with [`SimCellOptions::recorder`]).
+    pub fn live_port(&self) -> Option<u16> {
+        self.live_port
     }
 
     /// Waits until a node of `p`'s process publishes on `camera/frame` (grabber) or serves

@@ -51,6 +51,11 @@ pub mod shipped {
         "tidyarm-planner.service",
         include_str!("../../../scripts/systemd/tidyarm-planner.service"),
     );
+    /// `scripts/systemd/tidyarm-recorder.service`.
+    pub const RECORDER: (&str, &str) = (
+        "tidyarm-recorder.service",
+        include_str!("../../../scripts/systemd/tidyarm-recorder.service"),
+    );
     /// `scripts/systemd/tidyarm-supervisor.service`.
     pub const SUPERVISOR: (&str, &str) = (
         "tidyarm-supervisor.service",

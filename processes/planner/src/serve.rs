@@ -181,15 +181,78 @@ pub fn fill_response(r: &mut GraspResponse, p: &GraspPlan) {
     }
 }
 
-fn answer(
-    req: &GraspRequest,
-    frames: &VecDeque<Held>,
-    params: &Params,
-    opts: &ServeOptions,
-) -> (GraspResponse, Option<GraspPlan>) {
-    let mut plan = None;
-    let r = answer_into(req, frames, params, opts, &mut plan);
-    (r, plan)
+/// The frames the server holds, newest last, and the answers it gives from them: the one path
+/// from a `camera/frame` sample and a `planner/grasp` request to the response, which the server
+/// and a re-plan of recorded frames (`tidyarm-sim eval-recorded`) both take.
+pub struct HeldFrames {
+    frames: VecDeque<Held>,
+    keep: usize,
+}
+
+impl HeldFrames {
+    /// Holds the last `keep` frames.
+    pub fn new(keep: usize) -> Self {
+        Self {
+            frames: VecDeque::with_capacity(keep + 1),
+            keep,
+        }
+    }
+
+    /// Takes a frame (dropping the oldest beyond `keep`); why not, when it cannot be used (an
+    /// unsupported pixel format, a payload that does not match its header, no camera pose).
+    pub fn push(
+        &mut self,
+        cfg: &rt_config::Config,
+        h: &FrameHeader,
+        payload: &[u8],
+    ) -> Result<(), String> {
+        let fmt = match h.format() {
+            Some(PixelFormat::Gray8) => RawFormat::Gray8,
+            Some(PixelFormat::Bgr8) => RawFormat::Bgr8,
+            Some(PixelFormat::Rgb8) => RawFormat::Rgb8,
+            _ => return Err(format!("unsupported pixel format {}", h.pixel_format)),
+        };
+        h.check(payload.len())?;
+        let gray = image::gray_from_raw(
+            payload,
+            h.width as i32,
+            h.height as i32,
+            h.stride as usize,
+            fmt,
+            &format!("camera/frame {}", h.seq),
+        )
+        .map_err(|e| e.to_string())?;
+        let camera = frame_camera(cfg, h).map_err(|e| e.to_string())?;
+        self.frames.push_back(Held {
+            header: *h,
+            gray,
+            camera,
+        });
+        while self.frames.len() > self.keep {
+            self.frames.pop_front();
+        }
+        Ok(())
+    }
+
+    /// The grey image of a held frame.
+    pub fn gray(&self, seq: u64) -> Option<&Mat> {
+        self.frames
+            .iter()
+            .find(|f| f.header.seq == seq)
+            .map(|f| &f.gray)
+    }
+
+    /// The answer to a request, and the plan behind it.
+    pub fn answer(
+        &self,
+        req: &GraspRequest,
+        params: &Params,
+        opts: &ServeOptions,
+    ) -> (GraspResponse, Option<GraspPlan>) {
+        let mut plan = None;
+        let r = answer_into(req, &self.frames, params, opts, &mut plan);
+        (r, plan)
+    }
 }
 
 fn answer_into(
@@ -304,7 +367,7 @@ pub fn run_grasp_server_with(
         .server_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("unable to create the planner/grasp server since {e:?}"))?;
-    let mut frames: VecDeque<Held> = VecDeque::with_capacity(opts.keep + 1);
+    let mut frames = HeldFrames::new(opts.keep);
     tracing::info!("planner/grasp: serving, keeping {} frames", opts.keep);
     on_serving()?;
     while !stop.load(Ordering::Relaxed) {
@@ -318,52 +381,8 @@ pub fn run_grasp_server_with(
         {
             busy = true;
             let h = *s.user_header();
-            let fmt = match h.format() {
-                Some(PixelFormat::Gray8) => Some(RawFormat::Gray8),
-                Some(PixelFormat::Bgr8) => Some(RawFormat::Bgr8),
-                Some(PixelFormat::Rgb8) => Some(RawFormat::Rgb8),
-                _ => None,
-            };
-            let Some(fmt) = fmt else {
-                tracing::warn!(
-                    "camera/frame {}: unsupported pixel format {}",
-                    h.seq,
-                    h.pixel_format
-                );
-                continue;
-            };
-            if let Err(e) = h.check(s.payload().len()) {
+            if let Err(e) = frames.push(cfg, &h, s.payload()) {
                 tracing::warn!("camera/frame {}: {e}", h.seq);
-                continue;
-            }
-            let gray = match image::gray_from_raw(
-                s.payload(),
-                h.width as i32,
-                h.height as i32,
-                h.stride as usize,
-                fmt,
-                &format!("camera/frame {}", h.seq),
-            ) {
-                Ok(g) => g,
-                Err(e) => {
-                    tracing::warn!("{e}");
-                    continue;
-                }
-            };
-            let camera = match frame_camera(cfg, &h) {
-                Ok(c) => c,
-                Err(e) => {
-                    tracing::warn!("camera/frame {}: {e}", h.seq);
-                    continue;
-                }
-            };
-            frames.push_back(Held {
-                header: h,
-                gray,
-                camera,
-            });
-            while frames.len() > opts.keep {
-                frames.pop_front();
             }
         }
         while let Some(active) = server
@@ -372,7 +391,7 @@ pub fn run_grasp_server_with(
         {
             busy = true;
             let t0 = Instant::now();
-            let (resp, plan) = answer(active.payload(), &frames, &params, &opts);
+            let (resp, plan) = frames.answer(active.payload(), &params, &opts);
             tracing::debug!(
                 id = resp.request_id,
                 status = resp.status,
@@ -383,8 +402,8 @@ pub fn run_grasp_server_with(
                 tracing::warn!("planner/grasp: unable to send the response since {e:?}");
             }
             if let (Some(dir), Some(p)) = (&opts.overlay_dir, &plan)
-                && let Some(f) = frames.iter().find(|f| f.header.seq == resp.frame_seq)
-                && let Err(e) = write_overlay(dir, resp.request_id, &f.gray, p, &params)
+                && let Some(gray) = frames.gray(resp.frame_seq)
+                && let Err(e) = write_overlay(dir, resp.request_id, gray, p, &params)
             {
                 tracing::warn!("planner/grasp: unable to write the overlay: {e:#}");
             }

@@ -969,7 +969,7 @@ impl Machine {
             event_kind::GRASP_PLAN,
             None,
             self.now_ns,
-            grasp_summary(&r, second),
+            r.summary_json(second),
         );
         self.counts.seen = r.n_objects;
         let seen = r
@@ -1249,33 +1249,4 @@ pub(super) fn carry_of(e: &LedgerEntry) -> Carry {
         length_m: e.w_m.max(e.h_m),
         height_m: e.height_m,
     }
-}
-
-/// A grasp plan in a few fields (the event body; the full plan is the planner's overlay).
-fn grasp_summary(r: &GraspResponse, two_frames: bool) -> serde_json::Value {
-    serde_json::json!({
-        "request_id": r.request_id,
-        // what a re-plan of the recorded frames needs (`eval-recorded`)
-        "frame_seq": r.frame_seq,
-        "frame2_seq": r.frame2_seq,
-        "method": r.method,
-        "status": format!("{:?}", r.status()),
-        "reason": r.reason_text(),
-        "two_frames": two_frames,
-        "n_objects": r.n_objects,
-        "selected_object": r.selected_object,
-        "selected": {
-            "x_m": r.selected.x_m,
-            "y_m": r.selected.y_m,
-            "yaw_rad": r.selected.yaw_rad,
-            "opening_m": r.selected.opening_m,
-            "score": r.selected.score,
-        },
-        "objects": r.objects().iter().map(|o| serde_json::json!({
-            "box_table_m": o.box_table_m,
-            "height_m": if o.height_m.is_finite() { Some(o.height_m) } else { None },
-            "n_candidates": o.n_candidates,
-        })).collect::<Vec<_>>(),
-        "total_ms": r.total_ms,
-    })
 }
