@@ -194,7 +194,7 @@ pub fn run_cli(a: &EvalRecordedArgs) -> Result<RecordedEval> {
         Some(text) => (
             rt_config::Config::from_toml_str(
                 text,
-                &format!("{}#/tidyarm/config", a.file.display()),
+                format!("{}#/tidyarm/config", a.file.display()),
             )
             .with_context(|| format!("the configuration recorded in {}", a.file.display()))?,
             "recording".to_string(),
