@@ -192,11 +192,8 @@ pub fn run_cli(a: &EvalRecordedArgs) -> Result<RecordedEval> {
     let rec = Recording::open(&a.file)?;
     let (cfg, from) = match &rec.config_toml {
         Some(text) => (
-            rt_config::Config::from_toml_str(
-                text,
-                format!("{}#/tidyarm/config", a.file.display()),
-            )
-            .with_context(|| format!("the configuration recorded in {}", a.file.display()))?,
+            rt_config::Config::from_toml_str(text, format!("{}#/tidyarm/config", a.file.display()))
+                .with_context(|| format!("the configuration recorded in {}", a.file.display()))?,
             "recording".to_string(),
         ),
         None => {

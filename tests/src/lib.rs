@@ -106,7 +106,7 @@ pub fn bins(list: &[(&str, &str)]) -> Vec<PathBuf> {
 }
 
 /// `tidyarm-sim`, with every process it starts for a cell with the supervisor attached built
-/// beside it (fri-servo, robot-sim, camera-grabber, planner, supervisor).
+/// beside it (fri-servo, robot-sim, camera-grabber, planner, supervisor, recorder).
 pub fn harness_with_cell_binaries() -> PathBuf {
     cell_binaries();
     bin("tidyarm-harness", "tidyarm-sim")
@@ -121,6 +121,7 @@ pub fn cell_binaries() {
         "camera-grabber",
         "planner",
         "supervisor",
+        "recorder",
     ] {
         let _ = bin(p, p);
     }

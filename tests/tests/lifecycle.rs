@@ -186,6 +186,55 @@ fn lifecycle_planner_serve_notifies_ready_pings_and_stops_on_sigterm() {
     );
 }
 
+#[test]
+fn lifecycle_recorder_record_notifies_ready_pings_and_finishes_its_file_on_sigterm() {
+    let prefix = unique_prefix("lc_recorder");
+    let c = cfg();
+    let out = tidyarm_tests::temp_path(&format!("{prefix}rec"));
+    let out_arg = out.to_string_lossy().into_owned();
+    let (mut rec, mut sock) = expect_ready_and_watchdog(
+        bin("recorder", "recorder"),
+        &[
+            "record",
+            "--config",
+            &c,
+            "--prefix",
+            &prefix,
+            "--out",
+            &out_arg,
+            "--live-bind",
+            "",
+        ],
+        WATCHDOG,
+        3,
+    )
+    .unwrap();
+    assert!(
+        sock.lines
+            .iter()
+            .any(|l| l.starts_with("STATUS=recording to ")),
+        "{:?}",
+        sock.lines
+    );
+    assert!(rec.terminate(Duration::from_secs(10)), "exit 0 on SIGTERM");
+    sock.collect(Duration::from_millis(200));
+    assert!(
+        sock.lines.iter().any(|l| l == "STOPPING=1"),
+        "{:?}",
+        sock.lines
+    );
+    let file = std::fs::read_dir(&out)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let r = recorder::read::Recording::open(&file).unwrap();
+    assert!(r.torn.is_none(), "a finished file: {:?}", r.torn);
+    assert!(r.config_toml.is_some());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
 fn exit_code(package: &str, name: &str, args: &[&str]) -> (Option<i32>, String) {
     let o = std::process::Command::new(bin(package, name))
         .args(args)

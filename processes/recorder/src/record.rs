@@ -32,8 +32,10 @@ use crate::select::{FrameRing, Keep, StateDecimator};
 use crate::time::{TimeBase, timestamp, unix_now_ns};
 use crate::topics;
 
-/// Frames held so a grasp plan's frame can still be recorded when its event arrives.
-const FRAME_RING: usize = 8;
+/// Frames held so a grasp plan's frame can still be recorded when its event arrives: in a
+/// lockstep simulation dozens of frames can pass between a plan's frame and its event (robot time
+/// runs fast once the planner is idle again). 48 grey VGA frames are 15 MB.
+const FRAME_RING: usize = 48;
 /// Points of the TCP path kept (the newest; about a minute at 50 Hz).
 const TCP_PATH_POINTS: usize = 3000;
 /// The TCP path is published at most this often (robot time), ns.
