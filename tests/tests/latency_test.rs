@@ -117,3 +117,68 @@ fn short_latency_test_with_ipc_load_and_a_peer_kill_writes_the_full_report() {
     assert!(flood.contains("\"frames_received\""), "{flood}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn the_recorder_comparison_runs_off_on_off_and_quotes_the_p99_each_way_and_the_noise() {
+    let servo = bin("fri-servo", "fri-servo");
+    let _ = bin("robot-sim", "robot-sim");
+    let _ = bin("recorder", "recorder");
+    let _ = env!("CARGO_BIN_EXE_frame-pub");
+    let dir = servo.parent().unwrap();
+    let out = temp_path("latency-test-recorder");
+    let st = Command::new(repo_root().join("scripts/latency-test"))
+        .args([
+            "--period-ms",
+            "2",
+            "--duration-s",
+            "2",
+            "--recorder",
+            "compare",
+        ])
+        .args([
+            "--no-bootstrap",
+            "--bin-dir",
+            dir.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        st.status.success(),
+        "latency-test --recorder compare failed: {}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let c: Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("recorder-comparison.json")).unwrap(),
+    )
+    .unwrap();
+    for k in ["recorder_off_1", "recorder_on", "recorder_off_2"] {
+        assert!(c["answer_latency_p99_us"][k].as_f64().is_some(), "{k}: {c}");
+        assert_eq!(c["phases"][k]["allocations_in_cycle"], 0, "{k}");
+    }
+    assert!(c["run_to_run_noise_p99_us"].as_f64().is_some());
+    assert!(c["recorder_minus_off_p99_us"].as_f64().is_some());
+    // only the middle run had the recorder, and it recorded the 30 Hz stream
+    let recordings: Vec<_> = std::fs::read_dir(out.join("recorder-on/recordings"))
+        .unwrap()
+        .collect();
+    assert_eq!(recordings.len(), 1);
+    let rec = recorder::read::Recording::open(&recordings[0].as_ref().unwrap().path()).unwrap();
+    assert!(
+        rec.frames.len() >= 3,
+        "every 10th of 30 Hz over 2 s: {}",
+        rec.frames.len()
+    );
+    assert!(!out.join("recorder-off-1/recordings").exists());
+    let meta: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("recorder-on/meta.json")).unwrap())
+            .unwrap();
+    assert_eq!(meta["recorder"], "on");
+    assert!(
+        std::fs::read_to_string(out.join("recorder-comparison.md"))
+            .unwrap()
+            .contains("run-to-run noise")
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}
