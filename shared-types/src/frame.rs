@@ -32,8 +32,8 @@ pub const CAMERA_FRAME: &str = "camera/frame";
 pub const SIM_FRAME: &str = "sim/frame";
 /// Largest frame the services are sized for: 640×480×3 bytes (BGR8).
 pub const MAX_FRAME_BYTES: usize = 640 * 480 * 3;
-/// Subscribers `camera/frame` supports (planner, recorder, tools, tests).
-pub const CAMERA_FRAME_MAX_SUBSCRIBERS: usize = 4;
+/// Subscribers `camera/frame` supports (planner, supervisor, recorder, tools, tests).
+pub const CAMERA_FRAME_MAX_SUBSCRIBERS: usize = 6;
 /// Subscribers `sim/frame` supports (the grabber, a tool or test).
 pub const SIM_FRAME_MAX_SUBSCRIBERS: usize = 2;
 /// Frames buffered per subscriber before the oldest is overwritten.
