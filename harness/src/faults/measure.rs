@@ -311,6 +311,8 @@ mod tests {
             place_pose: [x, -0.4, 0.005, 1.0, 0.0, 0.0, 0.0],
             picked_at_m: [0.0, 0.0],
             robot_time_s: 1.0,
+            model_box_table_m: None,
+            thumbnail: None,
         };
         r.on_tray = vec![e(1, 0.35), e(2, 0.45)];
         let obj = |name: &str, place: &str, x: f64| TrueObject {

@@ -6,7 +6,7 @@
 
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
-use shared_types::frame::{FrameSubscriber, frame_subscriber, open_camera_frame};
+use shared_types::frame::{FrameHeader, FrameSubscriber, frame_subscriber, open_camera_frame};
 use shared_types::grasp::{GRASP_FLAG_TWO_FRAMES, GraspRequest, GraspResponse};
 use shared_types::pg70::Reply;
 use shared_types::place::{PlaceRequest, PlaceResponse};
@@ -305,12 +305,17 @@ impl PlannerPort for CellPlanner {
     }
 }
 
-/// `camera/frame`: which frames have been captured when.
+/// Frames whose pixels the camera port keeps (for the placed objects' thumbnails).
+const PIXEL_FRAMES: usize = 8;
+
+/// `camera/frame`: which frames have been captured when, and the pixels of the last few.
 pub struct CellCamera {
     _service: shared_types::frame::FrameService,
     frames: FrameSubscriber,
     /// (sequence, capture robot time) of recent frames, oldest first.
     seen: VecDeque<(u64, u64)>,
+    /// The last [`PIXEL_FRAMES`] frames with their pixels, oldest first (buffers reused).
+    pixels: VecDeque<(FrameHeader, Vec<u8>)>,
 }
 
 impl CellCamera {
@@ -322,6 +327,7 @@ impl CellCamera {
             _service: svc,
             frames,
             seen: VecDeque::new(),
+            pixels: VecDeque::with_capacity(PIXEL_FRAMES),
         })
     }
 }
@@ -338,12 +344,25 @@ impl CameraPort for CellCamera {
             if self.seen.len() > 64 {
                 self.seen.pop_front();
             }
+            let mut buf = if self.pixels.len() >= PIXEL_FRAMES {
+                self.pixels.pop_front().map(|(_, b)| b).unwrap_or_default()
+            } else {
+                Vec::new()
+            };
+            buf.clear();
+            buf.extend_from_slice(f.payload());
+            self.pixels.push_back((h, buf));
         }
         Ok(self
             .seen
             .iter()
             .find(|(_, t)| *t >= robot_time_ns)
             .map(|(s, _)| *s))
+    }
+
+    fn thumbnail_png(&mut self, seq: u64, box_px: [f64; 5]) -> Option<Vec<u8>> {
+        let (h, px) = self.pixels.iter().find(|(h, _)| h.seq == seq)?;
+        super::thumbnail::thumbnail_png(h, px, box_px)
     }
 }
 

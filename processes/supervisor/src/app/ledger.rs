@@ -45,6 +45,14 @@ pub struct LedgerEntry {
     pub picked_at_m: [f64; 2],
     /// Robot time of the record, s.
     pub robot_time_s: f64,
+    /// The object as modelled when it was planned: its min-area box on the table (table frame,
+    /// four corners x, y), m. Absent in records written before it was kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model_box_table_m: Option<[f64; 8]>,
+    /// Its thumbnail, a crop of the frame it was planned from: a PNG in the ledger's
+    /// thumbnail folder ([`Ledger::thumbnails_dir`]), by file name.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub thumbnail: Option<String>,
 }
 
 impl LedgerEntry {
@@ -65,7 +73,19 @@ impl LedgerEntry {
             .map(|(k, _)| *k)
             .or_else(|| (!self.place_pose.iter().all(|v| v.is_finite())).then_some("place_pose"))
             .or_else(|| (!self.picked_at_m.iter().all(|v| v.is_finite())).then_some("picked_at_m"))
+            .or_else(|| {
+                self.model_box_table_m
+                    .is_some_and(|b| !b.iter().all(|v| v.is_finite()))
+                    .then_some("model_box_table_m")
+            })
     }
+}
+
+/// The thumbnail folder of the ledger at `path` (`<file name>.thumbs` beside it).
+pub fn thumbnails_dir_of(path: &Path) -> PathBuf {
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".thumbs");
+    path.with_file_name(name)
 }
 
 /// How an object left the tray.
@@ -399,6 +419,39 @@ impl Ledger {
         &self.path
     }
 
+    /// The folder of the objects' thumbnails: `<ledger file>.thumbs` beside the journal.
+    pub fn thumbnails_dir(&self) -> PathBuf {
+        thumbnails_dir_of(&self.path)
+    }
+
+    /// Keeps a thumbnail (PNG bytes) as `name` in [`Ledger::thumbnails_dir`], durably (the file
+    /// and the folder fsynced, written under a temporary name and renamed), before a record names
+    /// it.
+    pub fn keep_thumbnail(&self, name: &str, png: &[u8]) -> Result<(), LedgerError> {
+        let dir = self.thumbnails_dir();
+        let write_err = |source| LedgerError::Write {
+            path: dir.join(name),
+            source,
+        };
+        if name.contains('/') || name.starts_with('.') {
+            return Err(write_err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "a thumbnail's name is a plain file name",
+            )));
+        }
+        std::fs::create_dir_all(&dir).map_err(write_err)?;
+        let tmp = dir.join(format!(".{name}.tmp"));
+        let mut f = File::create(&tmp).map_err(write_err)?;
+        f.write_all(png)
+            .and_then(|_| f.sync_all())
+            .map_err(write_err)?;
+        std::fs::rename(&tmp, dir.join(name)).map_err(write_err)?;
+        File::open(&dir)
+            .and_then(|d| d.sync_all())
+            .map_err(write_err)?;
+        Ok(())
+    }
+
     /// Objects on the tray, in placement order.
     pub fn entries(&self) -> &[LedgerEntry] {
         &self.state.on_tray
@@ -502,6 +555,8 @@ mod tests {
             place_pose: [0.4, -0.3, 0.005, 1.0, 0.0, 0.0, 0.0],
             picked_at_m: [0.0, 0.1],
             robot_time_s: 3.0,
+            model_box_table_m: None,
+            thumbnail: None,
         }
     }
 

@@ -20,3 +20,4 @@ pub mod reach;
 pub mod report;
 pub mod service;
 pub mod task;
+pub mod thumbnail;

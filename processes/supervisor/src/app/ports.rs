@@ -161,6 +161,13 @@ pub trait CameraPort {
     /// The sequence number of the first frame captured at or after `robot_time_ns`, if one has
     /// arrived.
     fn frame_since(&mut self, robot_time_ns: u64) -> Result<Option<u64>, PortError>;
+
+    /// A thumbnail of a recent frame (`seq`) around a min-area box in pixels (centre x, y, size
+    /// w, h, angle in degrees, as the planner reports it): PNG bytes, or `None` when the frame is
+    /// no longer held (a camera without pixels keeps none).
+    fn thumbnail_png(&mut self, _seq: u64, _box_px: [f64; 5]) -> Option<Vec<u8>> {
+        None
+    }
 }
 
 /// Observers of what happens (`supervisor/events`, the log).

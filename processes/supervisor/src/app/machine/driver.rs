@@ -425,6 +425,19 @@ impl Machine {
                 s => Err(format!("already running ({})", s.name())),
             },
             K::Unpack => {
+                if self.phase == RunPhase::Unpacking && arg != 0 {
+                    // "that one, please": the chosen tray object is the next one handed over
+                    if self.unpack.as_ref().is_some_and(|u| u.entry.id == arg) {
+                        return Ok(format!("object {arg} is the one being handed over"));
+                    }
+                    if !self.ledger.entries().iter().any(|e| e.id == arg) {
+                        return Err(format!("no object {arg} on the tray"));
+                    }
+                    self.unpack_queue.retain(|id| *id != arg);
+                    // the queue is taken from its end
+                    self.unpack_queue.push(arg);
+                    return Ok(format!("object {arg} is handed over next"));
+                }
                 if self.phase == RunPhase::Picking && !self.state.is_resting() {
                     self.unpack_requested = true;
                     return Ok("unpacking after the current object".to_string());

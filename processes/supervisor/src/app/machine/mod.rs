@@ -506,6 +506,12 @@ struct Attempt {
     placement: PlaceResponse,
     opening_m: f64,
     grip_width_m: f64,
+    /// The object as the plan modelled it: its min-area box on the table (for the ledger).
+    model_box_table_m: Option<[f64; 8]>,
+    /// Its thumbnail (PNG) from the planned frame, kept with the ledger once it is in hand.
+    thumbnail_png: Option<Vec<u8>>,
+    /// The thumbnail's file name once kept.
+    thumbnail: Option<String>,
 }
 
 /// The tray object being unpacked.

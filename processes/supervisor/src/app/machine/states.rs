@@ -1050,6 +1050,11 @@ impl Machine {
         if self.tray_plan.is_none() {
             self.tray_plan = TrayPlan::from_answer(row, &p, self.ledger.entries());
         }
+        let object = plan.objects().get(choice.object).copied();
+        let model_box_table_m = object
+            .map(|o| o.box_table_m)
+            .filter(|b| b.iter().all(|v| v.is_finite()));
+        let thumbnail_png = object.and_then(|o| io.camera.thumbnail_png(plan.frame_seq, o.box_px));
         self.attempt = Some(Attempt {
             row,
             choice,
@@ -1057,6 +1062,9 @@ impl Machine {
             placement: p,
             opening_m: self.task.table_opening(&choice.candidate),
             grip_width_m: 0.0,
+            model_box_table_m,
+            thumbnail_png,
+            thumbnail: None,
         });
         StateKind::Approach
     }
@@ -1081,6 +1089,18 @@ impl Machine {
             length_m: a.model.length_m,
             height_m: a.model.height_m,
         };
+        let mut a = a;
+        if let Some(png) = a.thumbnail_png.take() {
+            // kept before the record that names it; without it the object goes on, unpictured
+            let name = format!("object-{}-{}.png", self.run, self.now_ns);
+            match self.ledger.keep_thumbnail(&name, &png) {
+                Ok(()) => a.thumbnail = Some(name),
+                Err(e) => {
+                    tracing::warn!(target: "supervisor::machine", "no thumbnail for this object: {e}")
+                }
+            }
+            self.attempt = Some(a.clone());
+        }
         let entry = self.entry_of(&a, &carry);
         if self.journal(io, |l| l.in_hand(entry)).is_none() {
             return StateKind::Stopping;
@@ -1106,6 +1126,8 @@ impl Machine {
             place_pose: pose_to7(&carry.place_pose),
             picked_at_m: [a.choice.candidate.x_m, a.choice.candidate.y_m],
             robot_time_s: self.run_time_s(),
+            model_box_table_m: a.model_box_table_m,
+            thumbnail: a.thumbnail.clone(),
         }
     }
 

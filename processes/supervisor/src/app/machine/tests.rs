@@ -712,6 +712,10 @@ impl CameraPort for FakeCamera {
         let w = self.0.borrow();
         Ok((w.now_ns >= t && !w.camera_silent).then_some(w.now_ns / PERIOD_NS))
     }
+
+    fn thumbnail_png(&mut self, seq: u64, _box_px: [f64; 5]) -> Option<Vec<u8>> {
+        Some(format!("thumbnail of frame {seq}").into_bytes())
+    }
 }
 
 impl EventSink for FakeEvents {
@@ -808,6 +812,10 @@ impl Rig {
     }
 
     fn cmd(&mut self, k: K) -> Result<String, String> {
+        self.cmd_with(k, 0)
+    }
+
+    fn cmd_with(&mut self, k: K, arg: u64) -> Result<String, String> {
         self.w.borrow_mut().advance();
         let mut io = Io {
             motion: &mut self.motion,
@@ -817,7 +825,7 @@ impl Rig {
             events: &mut self.events,
         };
         self.m.step(&mut io);
-        let r = self.m.command(k, 0, &mut io);
+        let r = self.m.command(k, arg, &mut io);
         if self.visited.last() != Some(&self.m.state()) {
             self.visited.push(self.m.state());
         }
@@ -1431,6 +1439,42 @@ fn unpack_during_picking_ends_picking_after_the_current_object() {
     assert_eq!(r.m.picking_end(), Some(&PickingEnd::UnpackRequested));
     assert_eq!(r.m.counts().placed, 1);
     assert_eq!(r.m.counts().handed_over, 1);
+}
+
+#[test]
+fn a_tray_object_chosen_during_unpacking_is_handed_over_next() {
+    let mut r = Rig::new(
+        "unpack_choice",
+        vec![block(-0.08, 0.0), block(0.0, 0.0), block(0.08, 0.06)],
+    );
+    r.cmd(K::Start).unwrap();
+    assert!(r.until_state(StateKind::UnpackApproach, 400.0));
+    let ids: Vec<u64> = r.m.ledger().entries().iter().map(|e| e.id).collect();
+    assert_eq!(ids.len(), 3, "three on the tray: {ids:?}");
+    // each keeps the thumbnail of the frame it was planned from, beside the journal
+    for e in r.m.ledger().entries() {
+        let name = e.thumbnail.as_deref().expect("a thumbnail");
+        let bytes = std::fs::read(r.m.ledger().thumbnails_dir().join(name)).unwrap();
+        assert!(bytes.starts_with(b"thumbnail of frame "), "{name}");
+    }
+    // the first placed goes first; ask for the last placed next
+    let last = *ids.last().unwrap();
+    let said = r.cmd_with(K::Unpack, last).unwrap();
+    assert!(said.contains("next"), "{said}");
+    assert!(
+        r.cmd_with(K::Unpack, 99)
+            .unwrap_err()
+            .contains("no object 99")
+    );
+    assert_eq!(r.settle(600.0), StateKind::Done);
+    let journal = std::fs::read_to_string(r.m.ledger().path()).unwrap();
+    let handed: Vec<u64> = journal
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["op"] == "removed")
+        .filter_map(|v| v["id"].as_u64())
+        .collect();
+    assert_eq!(handed, vec![ids[0], last, ids[1]], "{journal}");
 }
 
 #[test]
