@@ -197,6 +197,14 @@ pub fn run(a: &RunArgs) -> Result<serde_json::Value> {
         .stop_grace(Duration::from_secs(20));
     eprintln!("tidyarm-sim: supervisor attached: {}", spec.command_line());
     let mut sup = ManagedChild::spawn(spec)?;
+    if !cell.config().supervisor.web_bind.is_empty()
+        && let Ok(url) = sup.wait_json_key("operator_page", Duration::from_secs(30))
+    {
+        eprintln!(
+            "tidyarm-sim: operator page: {}",
+            url.as_str().unwrap_or_default()
+        );
+    }
     let node = create_node(
         &cell.ipc().config()?,
         &format!("tidyarm-sim-{}", std::process::id()),

@@ -183,6 +183,26 @@ impl FrameHeader {
     pub fn format(&self) -> Option<PixelFormat> {
         PixelFormat::from_u32(self.pixel_format)
     }
+    /// The camera pose at capture (camera → base): from the header when it carries one, else
+    /// the forward kinematics of its joints with the hand-eye transform `t_flange_camera`.
+    pub fn camera_pose(
+        &self,
+        t_flange_camera: &nalgebra::Isometry3<f64>,
+    ) -> Option<nalgebra::Isometry3<f64>> {
+        use nalgebra::{Matrix4, Rotation3, Translation3, UnitQuaternion};
+        if self.flags & FRAME_POSE_VALID != 0 {
+            let m = Matrix4::from_row_slice(&self.t_base_camera);
+            let rot = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
+            Some(nalgebra::Isometry3::from_parts(
+                Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+                UnitQuaternion::from_rotation_matrix(&rot),
+            ))
+        } else if self.flags & FRAME_JOINTS_VALID != 0 {
+            Some(crate::kinematics::Lbr4::default().fk_flange(&self.q_rad) * t_flange_camera)
+        } else {
+            None
+        }
+    }
     /// Checks the header against a payload length: a known pixel format, stride ≥ width × bpp,
     /// and `payload_len == stride × height`.
     pub fn check(&self, payload_len: usize) -> Result<(), String> {

@@ -159,6 +159,7 @@ pub fn write_cell_config_with(
         toml::Value::String(out.join(RECORDINGS).to_string_lossy().into_owned()),
     )?;
     set("recorder.live_port", toml::Value::Integer(0))?;
+    set("supervisor.web_port", toml::Value::Integer(0))?;
     set(
         "paths.datasets",
         toml::Value::String(datasets.to_string_lossy().into_owned()),

@@ -7,10 +7,10 @@ use foxglove::messages::{
     Quaternion, RawImage, SceneEntity, SceneEntityDeletion, SceneUpdate, TextAnnotation, Timestamp,
     Vector3,
 };
-use nalgebra::{Isometry3, Matrix4, Point3 as NPoint3, Rotation3, Translation3, UnitQuaternion};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde_json::{Value, json};
-use shared_types::camera::Intrinsics;
-use shared_types::frame::{FRAME_JOINTS_VALID, FRAME_POSE_VALID, FrameHeader, PixelFormat};
+use shared_types::camera::{GraspOverlay, Intrinsics};
+use shared_types::frame::{FrameHeader, PixelFormat};
 use shared_types::kinematics::{FLANGE_OFFSET_M, JOINTS, Lbr4};
 use shared_types::state::RobotState;
 use shared_types::supervisor::{SupervisorEvent, SupervisorStatus, event_kind};
@@ -170,130 +170,82 @@ pub fn camera_calibration(k: &Intrinsics, ts: Timestamp) -> CameraCalibration {
 /// The camera pose of a frame: from its header, else forward kinematics of its joints with the
 /// calibrated hand-eye transform (as the planner does).
 pub fn frame_camera_pose(h: &FrameHeader, cfg: &rt_config::Config) -> Option<Isometry3<f64>> {
-    if h.flags & FRAME_POSE_VALID != 0 {
-        let m = Matrix4::from_row_slice(&h.t_base_camera);
-        let rot = Rotation3::from_matrix(&m.fixed_view::<3, 3>(0, 0).into_owned());
-        Some(Isometry3::from_parts(
-            Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
-            UnitQuaternion::from_rotation_matrix(&rot),
-        ))
-    } else if h.flags & FRAME_JOINTS_VALID != 0 {
-        Some(Lbr4::default().fk_flange(&h.q_rad) * cfg.camera.t_flange_camera.isometry())
-    } else {
-        None
-    }
-}
-
-fn num(v: &Value, k: &str) -> Option<f64> {
-    v.get(k).and_then(Value::as_f64)
+    h.camera_pose(&cfg.camera.t_flange_camera.isometry())
 }
 
 fn point2(p: [f64; 2]) -> Point2 {
     Point2 { x: p[0], y: p[1] }
 }
 
-/// The grasp overlay of a `grasp_plan` event body on its frame: each object's min-area box
-/// (from its table corners), the chosen grasp's jaw line and midpoint, and a line of text. The
-/// table points are projected with the planners' camera (`[camera]`) at the frame's pose.
+/// The grasp overlay of a `grasp_plan` event body on its frame ([`GraspOverlay`], projected
+/// with the planners' camera `[camera]` at the frame's pose) as image annotations, with a line of
+/// text.
 pub fn grasp_overlay(
     body: &Value,
     h: &FrameHeader,
     cfg: &rt_config::Config,
     ts: Timestamp,
 ) -> Option<ImageAnnotations> {
-    let t_base_camera = frame_camera_pose(h, cfg)?;
-    let k = cfg.camera.intrinsics();
-    let table_to_camera = t_base_camera.inverse() * cfg.cell.table.t_base_table.isometry();
-    let px = |x: f64, y: f64, z: f64| k.project(&(table_to_camera * NPoint3::new(x, y, z)));
+    let o = GraspOverlay::of_plan(
+        body,
+        &cfg.camera.intrinsics(),
+        &frame_camera_pose(h, cfg)?,
+        &cfg.cell.table.t_base_table.isometry(),
+    );
     let mut ann = ImageAnnotations {
         timestamp: Some(ts),
         ..ImageAnnotations::default()
     };
-    for (i, o) in body
-        .get("objects")
-        .and_then(Value::as_array)
-        .into_iter()
-        .flatten()
-        .enumerate()
-    {
-        let corners: Vec<f64> = o
-            .get("box_table_m")
-            .and_then(Value::as_array)
-            .map(|a| a.iter().filter_map(Value::as_f64).collect())
-            .unwrap_or_default();
-        if corners.len() != 8 || corners.iter().any(|c| !c.is_finite()) {
-            continue;
-        }
-        let pts: Option<Vec<Point2>> = (0..4)
-            .map(|c| px(corners[2 * c], corners[2 * c + 1], 0.0).map(point2))
-            .collect();
-        if let Some(points) = pts {
-            ann.points.push(PointsAnnotation {
-                timestamp: Some(ts),
-                r#type: foxglove::messages::points_annotation::Type::LineLoop as i32,
-                points,
-                outline_color: Some(BOX_BLUE),
-                thickness: 2.0,
-                metadata: vec![KeyValuePair {
-                    key: "object".into(),
-                    value: i.to_string(),
-                }],
-                ..PointsAnnotation::default()
-            });
-        }
+    for (i, b) in o.boxes.iter().enumerate() {
+        ann.points.push(PointsAnnotation {
+            timestamp: Some(ts),
+            r#type: foxglove::messages::points_annotation::Type::LineLoop as i32,
+            points: b.iter().map(|p| point2(*p)).collect(),
+            outline_color: Some(BOX_BLUE),
+            thickness: 2.0,
+            metadata: vec![KeyValuePair {
+                key: "object".into(),
+                value: i.to_string(),
+            }],
+            ..PointsAnnotation::default()
+        });
     }
-    let planned = body.get("status").and_then(Value::as_str) == Some("Some(Planned)");
-    if planned && let Some(sel) = body.get("selected") {
-        let (x, y, yaw, opening) = (
-            num(sel, "x_m")?,
-            num(sel, "y_m")?,
-            num(sel, "yaw_rad")?,
-            num(sel, "opening_m")?,
-        );
-        let (dx, dy) = (0.5 * opening * yaw.cos(), 0.5 * opening * yaw.sin());
-        if let (Some(a), Some(b), Some(m)) = (
-            px(x - dx, y - dy, 0.0),
-            px(x + dx, y + dy, 0.0),
-            px(x, y, 0.0),
-        ) {
-            ann.points.push(PointsAnnotation {
-                timestamp: Some(ts),
-                r#type: foxglove::messages::points_annotation::Type::LineStrip as i32,
-                points: vec![point2(a), point2(b)],
-                outline_color: Some(JAW_GREEN),
-                thickness: 3.0,
-                ..PointsAnnotation::default()
-            });
-            ann.circles.push(CircleAnnotation {
-                timestamp: Some(ts),
-                position: Some(point2(m)),
-                diameter: 10.0,
-                thickness: 2.0,
-                fill_color: Some(MID_PINK),
-                outline_color: Some(MID_PINK),
-                ..CircleAnnotation::default()
-            });
-            ann.texts.push(TextAnnotation {
-                timestamp: Some(ts),
-                position: Some(point2([m[0] + 8.0, m[1] - 8.0])),
-                text: format!(
-                    "object {} score {:.2}",
-                    body.get("selected_object")
-                        .and_then(Value::as_u64)
-                        .unwrap_or(0),
-                    num(sel, "score").unwrap_or(f64::NAN)
-                ),
-                font_size: 14.0,
-                text_color: Some(JAW_GREEN),
-                background_color: Some(Color {
-                    r: 0.0,
-                    g: 0.0,
-                    b: 0.0,
-                    a: 0.6,
-                }),
-                ..TextAnnotation::default()
-            });
-        }
+    if let (Some([a, b]), Some(m)) = (o.jaw, o.mid) {
+        ann.points.push(PointsAnnotation {
+            timestamp: Some(ts),
+            r#type: foxglove::messages::points_annotation::Type::LineStrip as i32,
+            points: vec![point2(a), point2(b)],
+            outline_color: Some(JAW_GREEN),
+            thickness: 3.0,
+            ..PointsAnnotation::default()
+        });
+        ann.circles.push(CircleAnnotation {
+            timestamp: Some(ts),
+            position: Some(point2(m)),
+            diameter: 10.0,
+            thickness: 2.0,
+            fill_color: Some(MID_PINK),
+            outline_color: Some(MID_PINK),
+            ..CircleAnnotation::default()
+        });
+        ann.texts.push(TextAnnotation {
+            timestamp: Some(ts),
+            position: Some(point2([m[0] + 8.0, m[1] - 8.0])),
+            text: format!(
+                "object {} score {:.2}",
+                o.selected_object.unwrap_or(0),
+                o.score.unwrap_or(f64::NAN)
+            ),
+            font_size: 14.0,
+            text_color: Some(JAW_GREEN),
+            background_color: Some(Color {
+                r: 0.0,
+                g: 0.0,
+                b: 0.0,
+                a: 0.6,
+            }),
+            ..TextAnnotation::default()
+        });
     }
     Some(ann)
 }
@@ -683,6 +635,7 @@ pub fn servo_log(message: String, error: bool, ts: Timestamp) -> Log {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use shared_types::frame::FRAME_JOINTS_VALID;
 
     fn cfg() -> rt_config::Config {
         rt_config::Config::load(

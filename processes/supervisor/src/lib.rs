@@ -10,3 +10,4 @@ pub mod calibrate;
 pub mod ctl;
 pub mod jog;
 pub mod motion;
+pub mod web;

@@ -18,6 +18,11 @@ pub struct SupervisorConfig {
     pub ledger_path: String,
     /// Where `supervisor serve` writes each run's report (`run-NNN/`).
     pub reports_dir: String,
+    /// The operator page binds here: 127.0.0.1 keeps it on the cell's host (all the operator's
+    /// buttons); any other address offers only pause and stop; "" serves no page.
+    pub web_bind: String,
+    /// Its TCP port (0: any free one; the supervisor logs and prints the URL).
+    pub web_port: u16,
 }
 
 impl Default for SupervisorConfig {
@@ -27,6 +32,8 @@ impl Default for SupervisorConfig {
             lease_s: 0.3,
             ledger_path: "/var/lib/tidyarm/tray-ledger.jsonl".into(),
             reports_dir: "/var/lib/tidyarm/runs".into(),
+            web_bind: "127.0.0.1".into(),
+            web_port: 8088,
         }
     }
 }
@@ -35,6 +42,15 @@ impl SupervisorConfig {
     pub(crate) fn validate(&self, c: &mut Checker<'_>) {
         c.range("keepalive_hz", self.keepalive_hz, 20.0, 1000.0);
         c.range("lease_s", self.lease_s, 0.05, 1.0);
+        if !self.web_bind.is_empty() && self.web_bind.parse::<std::net::IpAddr>().is_err() {
+            c.fail(
+                "web_bind",
+                format!(
+                    "{:?} is not an IP address (127.0.0.1 for this host only, \"\" for no operator page)",
+                    self.web_bind
+                ),
+            );
+        }
     }
 }
 

@@ -238,6 +238,36 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                 .map_or_else(String::new, ToString::to_string)
         ));
     }
+    // The operator page: one more client of the services, in a thread of its own. A page that
+    // cannot be served (its port taken) is logged, and the application goes on without it.
+    let _page = if cfg.supervisor.web_bind.is_empty() {
+        None
+    } else {
+        let started = cfg
+            .supervisor
+            .web_bind
+            .parse()
+            .map_err(|e| anyhow!("supervisor.web_bind {:?}: {e}", cfg.supervisor.web_bind))
+            .and_then(|bind| {
+                crate::web::start(crate::web::WebOptions {
+                    bind,
+                    port: cfg.supervisor.web_port,
+                    ledger: ledger_path.clone(),
+                    cfg: cfg.clone(),
+                    ipc: ipc.clone(),
+                })
+            });
+        match started {
+            Ok(page) => {
+                println!("{}", serde_json::json!({"operator_page": page.url()}));
+                Some(page)
+            }
+            Err(e) => {
+                tracing::error!("no operator page: {e:#}");
+                None
+            }
+        }
+    };
     notify(Lifecycle::Ready);
     let wall0 = Instant::now();
     let attached_at = SystemTime::now();
