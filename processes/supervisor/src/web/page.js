@@ -34,7 +34,7 @@ function drawOverlay(o) {
   if (o.mid) el("circle", { cx: o.mid[0], cy: o.mid[1], r: 5, fill: "#ff66bf" }, svg);
 }
 
-function drawTray(svg, size, boxes, label) {
+function drawTray(svg, size, boxes, label, thumbs) {
   const s = 600;
   const [w, h] = size;
   svg.setAttribute("viewBox", `0 0 ${w * s} ${h * s}`);
@@ -46,6 +46,12 @@ function drawTray(svg, size, boxes, label) {
     const [x, y, bw, bh] = b.slot_m;
     // tray y up, SVG y down
     el("rect", { x: x * s, y: (h - y - bh) * s, width: bw * s, height: bh * s, fill: "#c8e6c9", stroke: "#2e7d32" }, svg);
+    if (thumbs && b.thumbnail) {
+      const img = el("image", { href: `/api/thumb/${b.id}.png`, x: x * s, y: (h - y - bh) * s, width: bw * s,
+        height: bh * s, preserveAspectRatio: "xMidYMid meet", style: "cursor: pointer" }, svg);
+      img.addEventListener("click", () => send("unpack", b.id));
+      el("title", {}, img).textContent = `hand over object ${b.id} next`;
+    }
     const t = el("text", { x: (x + bw / 2) * s, y: (h - y - bh / 2) * s, "text-anchor": "middle", "font-size": 12 }, svg);
     t.textContent = label(b);
   }
@@ -103,7 +109,7 @@ async function refresh() {
   }
   drawOverlay(st.overlay);
   drawTray($("tray-planned"), st.tray.size_m, st.tray.planned, (b) => `#${b.object}`);
-  drawTray($("tray-placed"), st.tray.size_m, st.tray.placed, (b) => `id ${b.id}`);
+  drawTray($("tray-placed"), st.tray.size_m, st.tray.placed, (b) => `id ${b.id}`, true);
   const key = JSON.stringify(st.tray.placed.map((b) => b.id));
   if (key !== lastThumbs) {
     lastThumbs = key;
