@@ -187,12 +187,15 @@ fn a_foxglove_client_receives_camera_frames_from_the_live_view_of_a_running_cell
         "ws://127.0.0.1:{port}"
     ))
     .unwrap();
-    // foxglove.websocket.v1 under its current name (the same protocol)
     req.headers_mut().insert(
         "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1, foxglove.sdk.v1".parse().unwrap(),
+        "foxglove.websocket.v1".parse().unwrap(),
     );
-    let (mut ws, _) = tungstenite::connect(req).unwrap();
+    let (mut ws, resp) = tungstenite::connect(req).unwrap();
+    assert_eq!(
+        resp.headers()["sec-websocket-protocol"],
+        "foxglove.websocket.v1"
+    );
     if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
         s.set_read_timeout(Some(Duration::from_secs(30))).unwrap();
     }

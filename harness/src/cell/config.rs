@@ -6,6 +6,8 @@
 //!   PG70 pseudo-terminal there and the supervisor opens it as it would a real serial port;
 //! * `supervisor.ledger_path` — `OUT/ledger.jsonl` (the simulated tray is the cell's own) and
 //!   `supervisor.reports_dir` — `OUT/runs`;
+//! * `recorder.dir` — `OUT/recordings`, `recorder.live_port` and `supervisor.web_port` — 0 (any
+//!   free port: the recorder's live view and the operator page of cells side by side);
 //! * `paths.datasets` — made absolute: a relative one is relative to the repository root, which
 //!   [`rt_config::Config::repo_root`] takes from the config file's place, and that moved;
 //! * `camera.source = "sim"` — only when asked (the grabber's unit names no `--source` for the
@@ -287,6 +289,17 @@ mod tests {
                 "supervisor.ledger_path",
                 toml::Value::String(c.path.with_file_name(LEDGER).to_string_lossy().into_owned()),
             ),
+            (
+                "recorder.dir",
+                toml::Value::String(
+                    c.path
+                        .with_file_name(RECORDINGS)
+                        .to_string_lossy()
+                        .into_owned(),
+                ),
+            ),
+            ("recorder.live_port", toml::Value::Integer(0)),
+            ("supervisor.web_port", toml::Value::Integer(0)),
             (
                 "supervisor.reports_dir",
                 toml::Value::String(

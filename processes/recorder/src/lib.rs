@@ -9,10 +9,12 @@
 //! - [`record`]: the core ([`record::Recorder`], fed by plain calls) and the loop over the services;
 //! - [`select`]: what is kept (state decimation, the frame ring);
 //! - [`convert`]: payloads → Foxglove messages;
+//! - [`live`]: the live view's front door (the protocol's old and new names);
 //! - [`read`]: a recording read back; [`replay`]: its frames published again;
 //! - [`topics`], [`time`]: the channels and the one timeline (robot time on the epoch).
 
 pub mod convert;
+pub mod live;
 pub mod read;
 pub mod record;
 pub mod replay;

@@ -186,7 +186,7 @@ fn record(
     )?;
     notify.stopping();
     if let Some(s) = server {
-        let _ = s.stop();
+        s.stop();
     }
     let stats = rec.finish()?;
     println!("{}", serde_json::to_string(&stats)?);

@@ -519,23 +519,48 @@ pub struct LiveOptions {
     pub port: u16,
 }
 
-/// Starts the live view (Foxglove's WebSocket server, `foxglove.websocket.v1`) on the recorder's
-/// channels; its handle (the port it got).
-pub fn start_live(rec: &Recorder, o: &LiveOptions) -> Result<foxglove::WebSocketServerHandle> {
-    rec.context()
+/// The live view: the SDK's WebSocket server on an internal loopback port, behind the
+/// [`FrontDoor`](crate::live::FrontDoor) on the configured address (which also serves viewers that
+/// know the protocol only as `foxglove.websocket.v1`).
+pub struct Live {
+    door: crate::live::FrontDoor,
+    server: Option<foxglove::WebSocketServerHandle>,
+}
+
+impl Live {
+    /// The port viewers connect to.
+    pub fn port(&self) -> u16 {
+        self.door.addr().port()
+    }
+
+    /// Stops the server (the front door stops when dropped).
+    pub fn stop(mut self) {
+        if let Some(s) = self.server.take() {
+            let _ = s.stop();
+        }
+    }
+}
+
+/// Starts the live view (Foxglove's WebSocket server, the `foxglove.websocket.v1` protocol) on the
+/// recorder's channels.
+pub fn start_live(rec: &Recorder, o: &LiveOptions) -> Result<Live> {
+    let listener = std::net::TcpListener::bind((o.bind.as_str(), o.port))
+        .with_context(|| format!("unable to start the live view on {}:{}", o.bind, o.port))?;
+    let server = rec
+        .context()
         .websocket_server()
         .name("tidyarm")
-        .bind(o.bind.clone(), o.port)
+        .bind("127.0.0.1", 0)
         // a slow viewer loses the oldest messages, never holds up the recorder
         .message_backlog_size(64)
         .start_blocking()
-        .map_err(|e| {
-            anyhow::anyhow!(
-                "unable to start the live view on {}:{} since {e}",
-                o.bind,
-                o.port
-            )
-        })
+        .map_err(|e| anyhow::anyhow!("unable to start the live view's server since {e}"))?;
+    let sdk = std::net::SocketAddr::from(([127, 0, 0, 1], server.port()));
+    let door = crate::live::FrontDoor::start(listener, sdk)?;
+    Ok(Live {
+        door,
+        server: Some(server),
+    })
 }
 
 /// Records until `stop`: subscribes to `robot/state`, `camera/frame`, `supervisor/status` and

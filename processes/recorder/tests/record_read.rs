@@ -214,7 +214,9 @@ fn read_text(
 #[test]
 fn a_foxglove_websocket_client_subscribes_to_the_camera_and_receives_frames() {
     let dir = fresh_dir("live");
-    let mut r = Recorder::new(&cfg(), options(&dir), T0).unwrap();
+    let mut o = options(&dir);
+    o.frame_every = 1;
+    let mut r = Recorder::new(&cfg(), o, T0).unwrap();
     let server = start_live(
         &r,
         &LiveOptions {
@@ -253,17 +255,27 @@ fn a_foxglove_websocket_client_subscribes_to_the_camera_and_receives_frames() {
     let sub = serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": image_channel.unwrap()}]});
     ws.send(tungstenite::Message::Text(sub.to_string().into()))
         .unwrap();
-    let end = Instant::now() + Duration::from_secs(10);
+    // a frame every 50 ms (each one recorded: frame_every 1) until the subscription has taken
+    // effect and one arrives
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+        s.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    }
+    let end = Instant::now() + Duration::from_secs(20);
     let mut seq = 0;
     let payload = loop {
         assert!(Instant::now() < end, "no frame reached the client");
-        // every frame is due (the first is), until the subscription has taken effect
         seq += 1;
-        let (h, px) = frame(seq * 10 - 9, seq);
+        let (h, px) = frame(seq, seq);
         r.on_frame(&h, &px, T0);
-        std::thread::sleep(Duration::from_millis(20));
-        if let Ok(tungstenite::Message::Binary(b)) = ws.read() {
-            break b;
+        match ws.read() {
+            Ok(tungstenite::Message::Binary(b)) => break b,
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(e) => panic!("{e}"),
         }
     };
     // opcode 1 (message data), subscription id, timestamp, then the RawImage
@@ -275,7 +287,24 @@ fn a_foxglove_websocket_client_subscribes_to_the_camera_and_receives_frames() {
         (64, 48, "mono8")
     );
     drop(ws);
-    let _ = server.stop();
+    // a viewer that knows the protocol only by its old name is served too
+    let mut old =
+        tungstenite::client::IntoClientRequest::into_client_request(url.as_str()).unwrap();
+    old.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        "foxglove.websocket.v1".parse().unwrap(),
+    );
+    let (mut ws, resp) = tungstenite::connect(old).unwrap();
+    assert_eq!(
+        resp.headers()["sec-websocket-protocol"],
+        "foxglove.websocket.v1"
+    );
+    if let tungstenite::stream::MaybeTlsStream::Plain(s) = ws.get_mut() {
+        s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+    }
+    assert_eq!(read_text(&mut ws)["op"], "serverInfo");
+    drop(ws);
+    server.stop();
     r.finish().unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
 }
