@@ -100,6 +100,18 @@ impl<'a> Checker<'a> {
         }
     }
 
+    /// An IP address to bind a server to, or "" for none (`off` says what "" means).
+    pub fn bind_address(&mut self, name: &str, v: &str, off: &str) {
+        if !v.is_empty() && v.parse::<std::net::IpAddr>().is_err() {
+            self.fail(
+                name,
+                format!(
+                    "{v:?} is not an IP address (127.0.0.1 for this host only, \"\" for {off})"
+                ),
+            );
+        }
+    }
+
     /// Every element finite.
     pub fn finite(&mut self, name: &str, v: &[f64]) {
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {

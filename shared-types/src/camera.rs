@@ -74,14 +74,9 @@ impl GraspOverlay {
             .into_iter()
             .flatten()
         {
-            let c: Vec<f64> = obj
-                .get("box_table_m")
-                .and_then(Value::as_array)
-                .map(|a| a.iter().filter_map(Value::as_f64).collect())
-                .unwrap_or_default();
-            if c.len() != 8 || !c.iter().all(|v| v.is_finite()) {
+            let Some(c) = crate::grasp::plan_object_box(obj) else {
                 continue;
-            }
+            };
             let corners: Option<Vec<[f64; 2]>> =
                 (0..4).map(|i| px(c[2 * i], c[2 * i + 1])).collect();
             if let Some(v) = corners.and_then(|v| <[[f64; 2]; 4]>::try_from(v).ok()) {

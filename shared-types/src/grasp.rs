@@ -178,6 +178,20 @@ impl Default for GraspResponse {
     }
 }
 
+/// The min-area box of one object of a `grasp_plan` body ([`GraspResponse::summary_json`]): its
+/// four corners on the table (x, y each, table frame, m), when all eight are finite numbers.
+pub fn plan_object_box(object: &serde_json::Value) -> Option<[f64; 8]> {
+    let a = object.get("box_table_m")?.as_array()?;
+    let mut c = [0.0; 8];
+    if a.len() != 8 {
+        return None;
+    }
+    for (o, v) in c.iter_mut().zip(a) {
+        *o = v.as_f64().filter(|x| x.is_finite())?;
+    }
+    Some(c)
+}
+
 impl GraspResponse {
     /// The body of the supervisor's `grasp_plan` event (`supervisor/events`): what a recorder
     /// keeps of a plan and what a re-plan of its recorded frames is compared with. `frame_seq`,

@@ -343,11 +343,34 @@ fn the_operator_page_pauses_the_cell_and_hands_over_the_clicked_object_next() {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
-    wait_status(&status, &mut last, 400.0, "the run done", |s| {
-        s.handed_over >= 2
-            && !s.state_name().starts_with("unpack")
-            && !s.state_name().contains("handover")
-            && s.state_name() != "let_go"
+    // the tray objects in the order the arm went for them ("… tray object N" in the phase)
+    let mut approached: Vec<u64> = Vec::new();
+    let end = Instant::now() + Duration::from_secs(400);
+    loop {
+        let s = newest(&status, &mut last).unwrap();
+        if let Some(n) = s
+            .phase_text()
+            .rsplit_once("tray object ")
+            .and_then(|(_, n)| n.trim().parse::<u64>().ok())
+            && approached.last() != Some(&n)
+        {
+            approached.push(n);
+        }
+        if approached.len() >= 2 {
+            break;
+        }
+        assert!(
+            Instant::now() < end,
+            "two tray objects approached: {approached:?}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert_eq!(
+        approached[1], chosen,
+        "the clicked object was the next one the arm went for: {approached:?}"
+    );
+    wait_status(&status, &mut last, 400.0, "the unpacking over", |s| {
+        s.handed_over >= 1 && matches!(s.state_name(), "done" | "wait_cleared" | "idle")
     });
     let journal = std::fs::read_to_string(PathBuf::from(&ledger)).unwrap();
     let handed: Vec<u64> = journal
@@ -356,11 +379,8 @@ fn the_operator_page_pauses_the_cell_and_hands_over_the_clicked_object_next() {
         .filter(|v| v["op"] == "removed")
         .filter_map(|v| v["id"].as_u64())
         .collect();
-    assert!(handed.len() >= 2, "{journal}");
-    assert_eq!(
-        handed[1], chosen,
-        "the clicked object went second: {handed:?}"
-    );
+    // the first went first; what followed depends on the regrasps (a failed one stays on the tray)
+    assert_eq!(handed.first(), approached.first(), "{journal}");
     // the thumbnails the page showed are the ledger's
     assert!(Path::new(&format!("{ledger}.thumbs")).is_dir());
     drop(b);

@@ -332,14 +332,9 @@ pub fn objects_scene(body: &Value, previous: usize, ts: Timestamp) -> (SceneUpda
         .flatten()
         .enumerate()
     {
-        let c: Vec<f64> = o
-            .get("box_table_m")
-            .and_then(Value::as_array)
-            .map(|a| a.iter().filter_map(Value::as_f64).collect())
-            .unwrap_or_default();
-        if c.len() != 8 || c.iter().any(|v| !v.is_finite()) {
+        let Some(c) = shared_types::grasp::plan_object_box(o) else {
             continue;
-        }
+        };
         let h = o
             .get("height_m")
             .and_then(Value::as_f64)

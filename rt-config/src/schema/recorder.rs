@@ -46,15 +46,7 @@ impl RecorderConfig {
         c.range_int("frame_every", i64::from(self.frame_every), 1, 10_000);
         c.range("rotate_mb", self.rotate_mb, 1.0, 65_536.0);
         c.range("rotate_s", self.rotate_s, 10.0, 86_400.0);
-        if !self.live_bind.is_empty() && self.live_bind.parse::<std::net::IpAddr>().is_err() {
-            c.fail(
-                "live_bind",
-                format!(
-                    "{:?} is not an IP address (127.0.0.1 for this host only, \"\" for no live view)",
-                    self.live_bind
-                ),
-            );
-        }
+        c.bind_address("live_bind", &self.live_bind, "no live view");
     }
 }
 

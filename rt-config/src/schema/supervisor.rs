@@ -42,15 +42,7 @@ impl SupervisorConfig {
     pub(crate) fn validate(&self, c: &mut Checker<'_>) {
         c.range("keepalive_hz", self.keepalive_hz, 20.0, 1000.0);
         c.range("lease_s", self.lease_s, 0.05, 1.0);
-        if !self.web_bind.is_empty() && self.web_bind.parse::<std::net::IpAddr>().is_err() {
-            c.fail(
-                "web_bind",
-                format!(
-                    "{:?} is not an IP address (127.0.0.1 for this host only, \"\" for no operator page)",
-                    self.web_bind
-                ),
-            );
-        }
+        c.bind_address("web_bind", &self.web_bind, "no operator page");
     }
 }
 
