@@ -78,6 +78,8 @@ pub struct ServoRig {
     pub last_state: Option<RobotState>,
     /// The motion client.
     pub motion: MotionClient,
+    /// The motion client's lease (`[supervisor] lease_s`), s.
+    lease_s: f64,
     keep: RawKeepAlive,
     steps: u64,
     _node: Node<ipc::Service>,
@@ -137,6 +139,7 @@ impl ServoRig {
             motion,
             keep: RawKeepAlive::default(),
             steps: 0,
+            lease_s: cfg.supervisor.lease_s,
             _node: node,
         };
         if !rig.krc.step_until(500, |k| k.in_command_mode()) {
@@ -238,13 +241,38 @@ impl ServoRig {
     pub fn run_until_over(&mut self, t: &MotionTicket, max_cycles: usize) -> Option<MotionStatus> {
         for _ in 0..max_cycles {
             self.step_observed();
-            self.motion.keep_alive().expect("keep-alive");
+            if self.motion.keep_alive().expect("keep-alive") {
+                self.wait_lease_taken();
+            }
             let st = self.motion.status(t);
             if st.is_terminal() {
                 return Some(st);
             }
         }
         None
+    }
+
+    /// Waits (wall clock, at most 2 s) until the servo's state shows a lease with at least half the
+    /// client's lease left: the KRC is stepped as fast as the test runs, so on a loaded machine
+    /// it could otherwise outrun a keep-alive the servo's helper thread has not yet taken, and a
+    /// motion kept alive would expire.
+    fn wait_lease_taken(&mut self) {
+        let half_lease_ns = (self.lease_s * 0.5e9) as u64;
+        let end = std::time::Instant::now() + Duration::from_secs(2);
+        while std::time::Instant::now() < end {
+            match self.motion.poll() {
+                Some(s)
+                    if s.active_id == 0
+                        || s.valid_until_robot_time_ns >= s.robot_time_ns + half_lease_ns =>
+                {
+                    self.last_state = Some(s);
+                    return;
+                }
+                Some(s) => self.last_state = Some(s),
+                None => {}
+            }
+            std::thread::sleep(Duration::from_micros(200));
+        }
     }
 
     /// Robot time of the servo's last state, ns.
