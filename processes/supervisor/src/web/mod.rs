@@ -26,7 +26,7 @@ use shared_types::frame::{FrameHeader, PixelFormat, frame_subscriber, open_camer
 use shared_types::ipc::create_node;
 use shared_types::supervisor::{
     EVENTS_QUEUE, OperatorCommand, OperatorCommandKind, SupervisorStatus, event_kind,
-    open_supervisor_command, open_supervisor_events, open_supervisor_status,
+    open_supervisor_command, open_supervisor_events, open_supervisor_status, state_code,
 };
 
 use crate::app::ledger::{Replay, thumbnails_dir_of};
@@ -181,6 +181,7 @@ fn serve(listener: TcpListener, o: WebOptions, stop: &AtomicBool) -> Result<()> 
         run: 0,
     };
     let mut request_id = u64::from(std::process::id()) << 32;
+    let mut last_copy = Instant::now() - Duration::from_secs(1);
     while !stop.load(Ordering::Relaxed) {
         while let Ok(Some(s)) = status_sub.receive() {
             let s = *s.payload();
@@ -192,7 +193,20 @@ fn serve(listener: TcpListener, o: WebOptions, stop: &AtomicBool) -> Result<()> 
             }
             seen.status = Some(s);
         }
+        // Pixels are copied only while the supervisor looks (the frames a plan can name), and
+        // otherwise one every half second for the page: a cell's CPU is the servo's and the
+        // planners' first.
+        let looking = seen.status.is_some_and(|s| {
+            matches!(
+                s.state,
+                state_code::LOOK | state_code::PLAN_GRASP | state_code::STEREO_SHIFT
+            )
+        });
         while let Ok(Some(f)) = frames_sub.receive() {
+            if !looking && last_copy.elapsed() < Duration::from_millis(500) {
+                continue;
+            }
+            last_copy = Instant::now();
             let mut buf = if seen.frames.len() >= FRAMES {
                 seen.frames.pop_front().map(|(_, b)| b).unwrap_or_default()
             } else {
