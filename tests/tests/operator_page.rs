@@ -5,6 +5,7 @@
 
 use std::io::{Read, Write};
 use std::net::TcpStream;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -29,7 +30,9 @@ struct Browser {
 
 impl Drop for Browser {
     fn drop(&mut self) {
-        let _ = self.child.kill();
+        // /usr/bin/chromium is a wrapper script: the browser and its helpers are its group
+        // SAFETY: kill(2) on the process group this test created.
+        unsafe { libc::kill(-(self.child.id() as libc::pid_t), libc::SIGKILL) };
         let _ = self.child.wait();
     }
 }
@@ -74,6 +77,7 @@ fn http_get(port: u16, path: &str) -> String {
 impl Browser {
     fn open(url: &str, profile: &Path) -> Browser {
         let mut child = Command::new(CHROMIUM)
+            .process_group(0)
             .args([
                 "--headless",
                 "--no-sandbox",
