@@ -6,7 +6,9 @@
 //! trajectory), and lose no object (the ledger against robot-sim's tray).
 
 use std::process::Command;
-use tidyarm_tests::{config_path, harness_with_cell_binaries, repo_root, temp_path, unique_prefix};
+use tidyarm_tests::{
+    config_variant, harness_with_cell_binaries, repo_root, temp_path, unique_prefix,
+};
 
 const CELLS: [&str; 5] = [
     "sigkill/fri_servo/free_transfer",
@@ -20,9 +22,13 @@ const CELLS: [&str; 5] = [
 fn one_cell_per_target_and_fault_kind_survives() {
     let exe = harness_with_cell_binaries();
     let out = temp_path(&format!("{}matrix", unique_prefix("fm")));
+    // The realtime-clocked cells at a 4 ms FRI period: on a non-RT 2-core VM the simulated KRC
+    // at 2 ms leaves command mode on host latency alone (monitor_mode, quality_bad stops that no
+    // fault caused); how each fault is survived does not depend on the period.
+    let config = config_variant("fault_matrix_4ms", &[("fri", "period_s", "0.004")]);
     let o = Command::new(exe)
         .args(["fault-matrix", "--config"])
-        .arg(config_path())
+        .arg(&config)
         .arg("--scenario")
         .arg(repo_root().join("scenarios/thesis/black-block.toml"))
         .arg("--out")
