@@ -40,6 +40,32 @@ pub fn thumbnail_png(h: &FrameHeader, pixels: &[u8], box_px: [f64; 5]) -> Option
         return None;
     }
     let step = (x1 - x0).max(y1 - y0).div_ceil(MAX_SIDE_PX).max(1);
+    grey_png(h, pixels, bpp, (x0, y0), (x1, y1), step)
+}
+
+/// A whole frame as a grey PNG (the operator page's latest frame).
+pub fn frame_png(h: &FrameHeader, pixels: &[u8]) -> Option<Vec<u8>> {
+    let bpp = h.format()?.bytes_per_pixel();
+    h.check(pixels.len()).ok()?;
+    grey_png(
+        h,
+        pixels,
+        bpp,
+        (0, 0),
+        (h.width as usize, h.height as usize),
+        1,
+    )
+}
+
+/// The pixels of `[x0, x1) × [y0, y1)`, every `step`-th, read as grey, PNG-encoded.
+fn grey_png(
+    h: &FrameHeader,
+    pixels: &[u8],
+    bpp: usize,
+    (x0, y0): (usize, usize),
+    (x1, y1): (usize, usize),
+    step: usize,
+) -> Option<Vec<u8>> {
     let (tw, th) = ((x1 - x0).div_ceil(step), (y1 - y0).div_ceil(step));
     let mut grey = Vec::with_capacity(tw * th);
     for ty in 0..th {
@@ -47,9 +73,9 @@ pub fn thumbnail_png(h: &FrameHeader, pixels: &[u8], box_px: [f64; 5]) -> Option
         for tx in 0..tw {
             let p = &row[(x0 + tx * step) * bpp..];
             grey.push(match bpp {
-                // BGR or RGB: the mean is close enough for a thumbnail
+                // BGR or RGB: the mean is close enough for a picture
                 3 => ((u16::from(p[0]) + u16::from(p[1]) + u16::from(p[2])) / 3) as u8,
-                // YUYV: the luma byte
+                // grey, or YUYV's luma byte
                 _ => p[0],
             });
         }
@@ -59,6 +85,7 @@ pub fn thumbnail_png(h: &FrameHeader, pixels: &[u8], box_px: [f64; 5]) -> Option
         let mut enc = png::Encoder::new(&mut out, tw as u32, th as u32);
         enc.set_color(png::ColorType::Grayscale);
         enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().ok()?;
         w.write_image_data(&grey).ok()?;
     }

@@ -22,7 +22,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow};
 use serde_json::{Value, json};
 use shared_types::camera::GraspOverlay;
-use shared_types::frame::{FrameHeader, PixelFormat, frame_subscriber, open_camera_frame};
+use shared_types::frame::{FrameHeader, frame_subscriber, open_camera_frame};
 use shared_types::ipc::create_node;
 use shared_types::supervisor::{
     EVENTS_QUEUE, OperatorCommand, OperatorCommandKind, SupervisorStatus, event_kind,
@@ -425,30 +425,7 @@ fn state_json(ctx: &Ctx<'_>) -> Value {
 
 fn frame_png(seen: &Seen) -> Option<Vec<u8>> {
     let (h, px) = seen.plan_frame.as_ref().or(seen.frames.back())?;
-    h.check(px.len()).ok()?;
-    let (w, hh) = (h.width as usize, h.height as usize);
-    let bpp = h.format()?.bytes_per_pixel();
-    let mut grey = Vec::with_capacity(w * hh);
-    for y in 0..hh {
-        let row = &px[y * h.stride as usize..];
-        for x in 0..w {
-            let p = &row[x * bpp..];
-            grey.push(match h.format()? {
-                PixelFormat::Gray8 | PixelFormat::Yuyv => p[0],
-                _ => ((u16::from(p[0]) + u16::from(p[1]) + u16::from(p[2])) / 3) as u8,
-            });
-        }
-    }
-    let mut out = Vec::new();
-    {
-        let mut enc = png::Encoder::new(&mut out, w as u32, hh as u32);
-        enc.set_color(png::ColorType::Grayscale);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_compression(png::Compression::Fast);
-        let mut wr = enc.write_header().ok()?;
-        wr.write_image_data(&grey).ok()?;
-    }
-    Some(out)
+    crate::app::thumbnail::frame_png(h, px)
 }
 
 fn thumbnail(ctx: &Ctx<'_>, path: &str) -> Reply {
