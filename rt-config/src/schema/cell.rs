@@ -62,6 +62,9 @@ pub struct TrayConfig {
     pub rim: bool,
     /// Height of the TCP above the tray floor for transfers over the tray.
     pub travel_height_m: f64,
+    /// Grey level of the tray floor, 0..1 (the simulator renders it so; `supervisor calibrate
+    /// touch` finds the tray in a frame by its contrast with what it stands on).
+    pub albedo: f64,
 }
 
 impl Default for CellConfig {
@@ -99,6 +102,7 @@ impl Default for TrayConfig {
             rim_height_m: 0.02,
             rim: false,
             travel_height_m: 0.15,
+            albedo: 0.92,
         }
     }
 }
@@ -135,6 +139,7 @@ impl CellConfig {
         t.range_open_low("size_m[1]", self.tray.size_m[1], 0.0, 2.0);
         t.range("rim_height_m", self.tray.rim_height_m, 0.0, 0.3);
         t.range_open_low("travel_height_m", self.tray.travel_height_m, 0.0, 1.0);
+        t.range("albedo", self.tray.albedo, 0.0, 1.0);
         c.range("base_column_radius_m", self.base_column_radius_m, 0.0, 0.5);
         c.range("base_column_height_m", self.base_column_height_m, 0.0, 1.5);
     }

@@ -34,7 +34,7 @@ pub use camera::CameraModel;
 
 use crate::scene::{Effects, Scene, TopProfile};
 use photometry::{gauss, mix64};
-use tracer::{Surface, Tracer};
+use tracer::{Surface, TRAY_OBJECT, Tracer};
 
 /// The simulated sensor and render quality (config `[sim.camera.sensor]`).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -90,17 +90,35 @@ pub struct RenderSetup {
     pub sensor: SensorModel,
     /// Pickup-table frame in base coordinates.
     pub t_base_table: Isometry3<f64>,
+    /// The tray's floor, if it is drawn.
+    pub tray: Option<TrayLook>,
+}
+
+/// How the tray looks: its floor, a slab from the table plane up to the tray frame's floor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrayLook {
+    /// Tray frame (minimum corner of the floor) in base coordinates.
+    pub t_base_tray: Isometry3<f64>,
+    pub size_m: [f64; 2],
+    /// Grey level of the floor and its sides, 0..1.
+    pub albedo: f64,
 }
 
 impl RenderSetup {
-    /// From the config: the simulator's true camera `[sim.camera]` and true table
-    /// (`[sim.truth]`, else `[cell.table]`).
+    /// From the config: the simulator's true camera `[sim.camera]`, true table and tray
+    /// (`[sim.truth]`, else `[cell.table]`, `[cell.tray]`; the tray with `[cell.tray]` size
+    /// and albedo).
     pub fn from_config(cfg: &rt_config::Config) -> RenderSetup {
         let c = &cfg.sim.camera;
         RenderSetup {
             camera: camera_model(c),
             sensor: sensor_model(c),
             t_base_table: cfg.true_t_base_table(),
+            tray: Some(TrayLook {
+                t_base_tray: cfg.true_t_base_tray(),
+                size_m: cfg.cell.tray.size_m,
+                albedo: cfg.cell.tray.albedo,
+            }),
         }
     }
 }
@@ -377,7 +395,11 @@ pub fn render_with(
         setup,
         scene,
         fx,
-        tracer: Tracer::new(scene),
+        tracer: match &setup.tray {
+            Some(t) => Tracer::new(scene)
+                .with_tray(&(setup.t_base_table.inverse() * t.t_base_tray), t.size_m),
+            None => Tracer::new(scene),
+        },
         cam_o: [o.x, o.y, o.z],
         rot,
         corner_map,
@@ -627,9 +649,12 @@ impl Frame<'_> {
                 key: u32::MAX,
             };
         };
+        let on_tray = hit.object == TRAY_OBJECT;
+        // the tray is background to the truth's labels and surfaces, as the table is
+        let key_surface = if on_tray { Surface::Table } else { hit.surface };
         let surf_key = |vis: bool| -> u32 {
             let o = hit.object.wrapping_add(1) as u32 & 0xFFFF;
-            (o << 8) | ((hit.surface as u32) << 1) | vis as u32
+            (o << 8) | ((key_surface as u32) << 1) | vis as u32
         };
         let fx = &self.fx;
         let scene = self.scene;
@@ -638,7 +663,10 @@ impl Frame<'_> {
         } else {
             None
         };
-        let (albedo, ks, shin, obj) = if let Some(a) = board {
+        let (albedo, ks, shin, obj) = if on_tray {
+            let a = self.setup.tray.map_or(scene.table_albedo, |t| t.albedo);
+            (a, 0.0, 1.0, None)
+        } else if let Some(a) = board {
             (a, 0.0, 1.0, None)
         } else if hit.surface == Surface::Table {
             let t = if fx.texture {

@@ -32,6 +32,7 @@ fn setup(dist: [f64; 5], ss: u32) -> RenderSetup {
             ..SensorModel::default()
         },
         t_base_table: Isometry3::identity(),
+        tray: None,
     }
 }
 
@@ -574,4 +575,61 @@ fn every_scenario_loads_and_every_object_is_visible() {
     }
     eprintln!("rendered {rendered} scenarios, skipped {skipped} (dataset root absent)");
     assert!(rendered >= 25);
+}
+
+#[test]
+fn the_tray_floor_is_a_bright_slab_seen_where_it_truly_is_and_counts_as_background() {
+    let sc = scene(THREE);
+    let mut s = setup([0.0; 5], 4);
+    // the tray beside the objects, turned by 3°, its floor 5 mm above the table
+    let t_base_tray = Isometry3::from_parts(
+        Translation3::new(-0.02, -0.10, 0.005),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 3f64.to_radians()),
+    );
+    s.tray = Some(TrayLook {
+        t_base_tray,
+        size_m: [0.12, 0.06],
+        albedo: 0.95,
+    });
+    let opts = RenderOptions {
+        effects: Some(Effects::none()),
+        ..Default::default()
+    };
+    let cam = camera_above(0.0);
+    let with = render_with(&s, &sc, &cam, &opts);
+    let without = render_with(&setup([0.0; 5], 4), &sc, &cam, &opts);
+    let px = |x: f64, y: f64| -> (usize, usize) {
+        let p = t_base_tray * Point3::new(x, y, 0.0);
+        let [u, v] = s
+            .camera
+            .project_base(&cam, [p.x, p.y, p.z])
+            .expect("in front of the camera");
+        (u.round() as usize, v.round() as usize)
+    };
+    let w = s.camera.width as usize;
+    let grey = |r: &Rendered, (u, v): (usize, usize)| r.image.get(u as u32, v as u32);
+    // inside the floor, 3 mm from each corner: the tray's albedo (0.95 → 242)
+    for (x, y) in [
+        (0.003, 0.003),
+        (0.117, 0.003),
+        (0.117, 0.057),
+        (0.003, 0.057),
+    ] {
+        let p = px(x, y);
+        assert!(grey(&with, p) >= 235, "floor at {p:?}: {}", grey(&with, p));
+        assert_eq!(with.labels[p.1 * w + p.0], 0, "the tray is no object");
+        assert_eq!(with.surfaces[p.1 * w + p.0], SURF_TABLE);
+    }
+    // 3 mm outside each side: the table (0.7 → 179), as without the tray
+    for (x, y) in [(-0.003, 0.03), (0.123, 0.03), (0.06, -0.003), (0.06, 0.063)] {
+        let p = px(x, y);
+        assert!(
+            (grey(&with, p) as i32 - grey(&without, p) as i32).abs() <= 1,
+            "beside the floor at {p:?}: {} vs {}",
+            grey(&with, p),
+            grey(&without, p)
+        );
+    }
+    // and the objects are unchanged
+    assert_eq!(with.labels, without.labels);
 }

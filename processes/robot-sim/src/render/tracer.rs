@@ -43,10 +43,14 @@ pub enum Surface {
     Wall,
 }
 
+/// [`Hit::object`] of the tray's floor (the table is `usize::MAX`).
+pub const TRAY_OBJECT: usize = usize::MAX - 1;
+
 #[derive(Debug, Clone, Copy)]
 pub struct Hit {
     pub t: f64,
-    /// prism index in [`Tracer::prisms`] (== object index) or `usize::MAX` for the table
+    /// prism index in [`Tracer::prisms`] (== object index), [`TRAY_OBJECT`] for the tray floor
+    /// or `usize::MAX` for the table
     pub object: usize,
     pub surface: Surface,
     /// table-frame point and unit normal
@@ -58,7 +62,23 @@ pub struct Hit {
 
 impl Prism {
     pub fn new(index: usize, o: &Object) -> Prism {
-        let pose = o.table_from_object();
+        Prism::extruded(
+            index,
+            o.table_from_object(),
+            &o.outer_obj_m,
+            &o.holes_obj_m,
+            o.height_m,
+        )
+    }
+
+    /// The prism `outer − holes × [0, height_m]` placed at `pose` (table ← prism frame).
+    pub fn extruded(
+        index: usize,
+        pose: Isometry3<f64>,
+        outer: &[[f64; 2]],
+        holes: &[Vec<[f64; 2]>],
+        height_m: f64,
+    ) -> Prism {
         let inv = pose.inverse();
         let mut edges = Vec::new();
         let mut push_ring = |r: &[[f64; 2]]| {
@@ -80,8 +100,8 @@ impl Prism {
                 });
             }
         };
-        push_ring(&o.outer_obj_m);
-        for h in &o.holes_obj_m {
+        push_ring(outer);
+        for h in holes {
             push_ring(h);
         }
         let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
@@ -102,7 +122,7 @@ impl Prism {
                 b.push(i as u32);
             }
         }
-        let h = o.height_m;
+        let h = height_m;
         let mut mn = [f64::INFINITY; 3];
         let mut mx = [f64::NEG_INFINITY; 3];
         for &x in &[xlo, xhi] {
@@ -312,6 +332,8 @@ impl Prism {
 /// The prepared scene.
 pub struct Tracer {
     pub prisms: Vec<Prism>,
+    /// The tray's floor as a slab standing on the table plane, if it is rendered.
+    pub tray: Option<Prism>,
 }
 
 impl Tracer {
@@ -323,7 +345,41 @@ impl Tracer {
                 .enumerate()
                 .map(|(i, o)| Prism::new(i, o))
                 .collect(),
+            tray: None,
         }
+    }
+
+    /// With the tray's floor: a slab of `size_m` from the table plane up to the floor of the
+    /// tray frame `t_table_tray` (its origin at the floor's minimum corner; only its height and
+    /// its turn about the table normal count). A floor less than 0.1 mm above the table is not
+    /// drawn (the infinite table plane would hide it).
+    pub fn with_tray(mut self, t_table_tray: &Isometry3<f64>, size_m: [f64; 2]) -> Tracer {
+        let height = t_table_tray.translation.z;
+        if height < 1e-4 {
+            self.tray = None;
+            return self;
+        }
+        let x = t_table_tray.rotation * Vector3::x();
+        let pose = Isometry3::from_parts(
+            nalgebra::Translation3::new(
+                t_table_tray.translation.x,
+                t_table_tray.translation.y,
+                0.0,
+            ),
+            nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, x.y.atan2(x.x)),
+        );
+        let outer = [
+            [0.0, 0.0],
+            [size_m[0], 0.0],
+            [size_m[0], size_m[1]],
+            [0.0, size_m[1]],
+        ];
+        self.tray = Some(Prism::extruded(TRAY_OBJECT, pose, &outer, &[], height));
+        self
+    }
+
+    fn all_prisms(&self) -> impl Iterator<Item = &Prism> {
+        self.prisms.iter().chain(self.tray.as_ref())
     }
 
     /// Closest hit of the ray o + t d (d need not be unit) with objects or the table.
@@ -344,7 +400,7 @@ impl Tracer {
                 q: p,
             });
         }
-        for pr in &self.prisms {
+        for pr in self.all_prisms() {
             if let Some(h) = pr.intersect(o, d, &inv_d, tmax)
                 && h.t < tmax
             {
@@ -359,9 +415,7 @@ impl Tracer {
     pub fn occluded(&self, p: &[f64; 3], target: &[f64; 3]) -> bool {
         let d = [target[0] - p[0], target[1] - p[1], target[2] - p[2]];
         let inv_d = [1.0 / d[0], 1.0 / d[1], 1.0 / d[2]];
-        self.prisms
-            .iter()
-            .any(|pr| pr.blocks_segment(p, &d, &inv_d))
+        self.all_prisms().any(|pr| pr.blocks_segment(p, &d, &inv_d))
     }
 }
 
