@@ -1,9 +1,10 @@
 //! `tidyarm-sim calibrate`: `supervisor calibrate camera` on a simulated cell whose table holds
-//! the chessboard, then the answer against the simulator's truth (which only a simulation has).
-//! The supervisor is attached to the cell as on a real one; the truth is read only afterwards,
-//! from the cell's `sim-truth.json`. Writes OUT/calibration.toml, OUT/calibration.md (the
-//! supervisor's report plus the comparison), OUT/calibration-check.json, the cell's files in
-//! OUT/cell.
+//! the chessboard, then `supervisor calibrate touch` with that camera calibration (the table
+//! plane and the tray by touch and a frame of the tray), then the answer against the simulator's
+//! truth (which only a simulation has). The supervisor is attached to the cell as on a real one;
+//! the truth is read only afterwards, from the cell's `sim-truth.json`. Writes
+//! OUT/calibration.toml, OUT/calibration.md (the supervisor's reports plus the comparison),
+//! OUT/calibration-check.json, the cell's files in OUT/cell.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -32,6 +33,15 @@ pub struct CalibrateArgs {
     /// Views.
     #[arg(long, default_value_t = 15)]
     pub views: usize,
+    /// Only the camera: no touches, no tray (`[cell.tray]` stays the config's).
+    #[arg(long)]
+    pub no_touch: bool,
+    /// Touches on the table (`supervisor calibrate touch --table-points`).
+    #[arg(long, default_value_t = 4)]
+    pub table_points: usize,
+    /// Touches on the tray floor (`--tray-points`).
+    #[arg(long, default_value_t = 2)]
+    pub tray_points: usize,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -57,6 +67,15 @@ pub struct CalibrationCheck {
     pub nominal_hand_eye_err_mm: f64,
     pub nominal_hand_eye_err_deg: f64,
     pub nominal_table_height_err_mm: f64,
+    /// The table's tilt from the true one, °.
+    pub table_tilt_err_deg: f64,
+    /// The tray: the farthest of its floor's four corners from the true one (3-D), mm; its
+    /// origin's error in x, y and z, mm; its turn's error, °. With the config's values too.
+    pub tray_corner_err_mm: f64,
+    pub tray_origin_err_mm: [f64; 3],
+    pub tray_yaw_err_deg: f64,
+    pub nominal_tray_corner_err_mm: f64,
+    pub nominal_tray_yaw_err_deg: f64,
 }
 
 /// `tidyarm-sim calibrate`.
@@ -84,35 +103,42 @@ pub fn run(a: &CalibrateArgs) -> Result<CalibrationCheck> {
         out.to_string_lossy().into_owned(),
         "--yes".into(),
     ];
-    let spec = cell
-        .participant("supervisor", "supervisor")
-        .args(args)
-        .stderr_to(out.join("calibrate.log"))
-        .stop_grace(Duration::from_secs(10));
-    eprintln!("tidyarm-sim: supervisor attached: {}", spec.command_line());
-    let mut sup = ManagedChild::spawn(spec)?;
-    let status = loop {
-        if let Some(st) = sup.wait_timeout(Duration::from_millis(50)) {
-            break st;
-        }
-        if let Some((p, st)) = cell.exited().into_iter().next() {
-            sup.signal(libc::SIGTERM);
-            let _ = sup.wait_timeout(Duration::from_secs(10));
-            bail!(
-                "the cell's {p} exited ({st}) during the calibration; see {}",
-                out.join("cell").join(format!("{p}.log")).display()
-            );
-        }
-    };
+    attach(
+        &mut cell,
+        &out,
+        args,
+        "calibrate.log",
+        "supervisor calibrate camera",
+    )?;
+    let file = out.join("calibration.toml");
+    if !a.no_touch {
+        let args: Vec<String> = vec![
+            "calibrate".into(),
+            "touch".into(),
+            "--config".into(),
+            cell.config_path().to_string_lossy().into_owned(),
+            "--calibration".into(),
+            file.to_string_lossy().into_owned(),
+            "--ipc-config".into(),
+            cell.ipc_config().to_string_lossy().into_owned(),
+            "--table-points".into(),
+            a.table_points.to_string(),
+            "--tray-points".into(),
+            a.tray_points.to_string(),
+            "--out".into(),
+            out.to_string_lossy().into_owned(),
+            "--yes".into(),
+        ];
+        attach(
+            &mut cell,
+            &out,
+            args,
+            "calibrate-touch.log",
+            "supervisor calibrate touch",
+        )?;
+    }
     let truth_path = out.join("cell").join(SIM_TRUTH);
     drop(cell);
-    if !status.success() {
-        bail!(
-            "supervisor calibrate camera failed ({status}); see {}",
-            out.join("calibrate.log").display()
-        );
-    }
-    let file = out.join("calibration.toml");
     let truth: robot_sim::truth::SimTruth = serde_json::from_str(
         &std::fs::read_to_string(&truth_path)
             .with_context(|| format!("unable to read {}", truth_path.display()))?,
@@ -139,6 +165,34 @@ pub fn run(a: &CalibrateArgs) -> Result<CalibrationCheck> {
             / n.dot(&(true_table.rotation * Vector3::z()))
             * 1e3
     };
+    let tilt = |p: &Isometry3<f64>| {
+        (p.rotation * Vector3::z())
+            .angle(&(true_table.rotation * Vector3::z()))
+            .to_degrees()
+    };
+    let true_tray = truth.t_base_tray.isometry();
+    let size = base.cell.tray.size_m;
+    let corner_err = |p: &Isometry3<f64>| {
+        [
+            [0.0, 0.0],
+            [size[0], 0.0],
+            [size[0], size[1]],
+            [0.0, size[1]],
+        ]
+        .iter()
+        .map(|[x, y]| {
+            let c = nalgebra::Point3::new(*x, *y, 0.0);
+            ((p * c) - (true_tray * c)).norm() * 1e3
+        })
+        .fold(0.0f64, f64::max)
+    };
+    let yaw_err = |p: &Isometry3<f64>| {
+        let x = p.rotation * Vector3::x();
+        let xt = true_tray.rotation * Vector3::x();
+        (x.y.atan2(x.x) - xt.y.atan2(xt.x)).to_degrees()
+    };
+    let tray_cal = cal.cell.tray.t_base_tray.isometry();
+    let tray_nominal = truth.nominal.t_base_tray.isometry();
     let (mm, deg) = he(&cal.camera.t_flange_camera);
     let (nmm, ndeg) = he(&truth.nominal.camera.t_flange_camera);
     let check = CalibrationCheck {
@@ -158,18 +212,32 @@ pub fn run(a: &CalibrateArgs) -> Result<CalibrationCheck> {
         nominal_hand_eye_err_mm: nmm,
         nominal_hand_eye_err_deg: ndeg,
         nominal_table_height_err_mm: height(&truth.nominal.t_base_table.isometry()),
+        table_tilt_err_deg: tilt(&cal.cell.table.t_base_table.isometry()),
+        tray_corner_err_mm: corner_err(&tray_cal),
+        tray_origin_err_mm: ((tray_cal.translation.vector - true_tray.translation.vector) * 1e3)
+            .into(),
+        tray_yaw_err_deg: yaw_err(&tray_cal),
+        nominal_tray_corner_err_mm: corner_err(&tray_nominal),
+        nominal_tray_yaw_err_deg: yaw_err(&tray_nominal),
     };
     let json = out.join("calibration-check.json");
     std::fs::write(&json, serde_json::to_string_pretty(&check)? + "\n")
         .with_context(|| format!("unable to write {}", json.display()))?;
     let md_path = out.join("calibration.md");
     let mut md = std::fs::read_to_string(&md_path).unwrap_or_default();
+    if let Ok(touch) = std::fs::read_to_string(out.join("calibration-touch.md")) {
+        md.push('\n');
+        md.push_str(&touch.replacen("# ", "## ", 1));
+    }
     md.push_str(&format!(
         "\n## Against the simulator's truth\n\n(`tidyarm-sim calibrate`; truth: `cell/{SIM_TRUTH}`{})\n\n\
          | error vs truth | config | calibrated |\n|---|---|---|\n\
          | fx [%] | {:+.3} | {:+.3} |\n| cx, cy [px] | {:+.2}, {:+.2} | {:+.2}, {:+.2} |\n\
          | hand-eye [mm] | {:.2} | {:.2} |\n| hand-eye [°] | {:.3} | {:.3} |\n\
-         | table height [mm] | {:+.2} | {:+.2} |\n",
+         | table height [mm] | {:+.2} | {:+.2} |\n\
+         | table tilt [°] | – | {:.3} |\n\
+         | tray, farthest floor corner [mm] | {:.2} | {:.2} |\n\
+         | tray turn [°] | {:+.3} | {:+.3} |\n",
         check
             .perturb_seed
             .map_or(String::new(), |s| format!(", perturbation seed {s}")),
@@ -185,8 +253,48 @@ pub fn run(a: &CalibrateArgs) -> Result<CalibrationCheck> {
         check.hand_eye_err_deg,
         check.nominal_table_height_err_mm,
         check.table_height_err_mm,
+        check.table_tilt_err_deg,
+        check.nominal_tray_corner_err_mm,
+        check.tray_corner_err_mm,
+        check.nominal_tray_yaw_err_deg,
+        check.tray_yaw_err_deg,
     ));
     std::fs::write(&md_path, md)
         .with_context(|| format!("unable to write {}", md_path.display()))?;
     Ok(check)
+}
+
+/// Runs `supervisor ARGS` attached to the cell (its stderr to OUT/LOG) until it exits; an error if
+/// it fails or a process of the cell exits meanwhile.
+fn attach(
+    cell: &mut SimCell,
+    out: &std::path::Path,
+    args: Vec<String>,
+    log: &str,
+    what: &str,
+) -> Result<()> {
+    let spec = cell
+        .participant("supervisor", "supervisor")
+        .args(args)
+        .stderr_to(out.join(log))
+        .stop_grace(Duration::from_secs(10));
+    eprintln!("tidyarm-sim: {what} attached: {}", spec.command_line());
+    let mut sup = ManagedChild::spawn(spec)?;
+    let status = loop {
+        if let Some(st) = sup.wait_timeout(Duration::from_millis(50)) {
+            break st;
+        }
+        if let Some((p, st)) = cell.exited().into_iter().next() {
+            sup.signal(libc::SIGTERM);
+            let _ = sup.wait_timeout(Duration::from_secs(10));
+            bail!(
+                "the cell's {p} exited ({st}) during {what}; see {}",
+                out.join("cell").join(format!("{p}.log")).display()
+            );
+        }
+    };
+    if !status.success() {
+        bail!("{what} failed ({status}); see {}", out.join(log).display());
+    }
+    Ok(())
 }

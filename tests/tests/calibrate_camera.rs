@@ -1,6 +1,7 @@
-//! `supervisor calibrate camera` on a simulated cell whose truth is perturbed (issue 16 §2):
-//! the arm moves through the planned views only once confirmed, and the calibration recovers
-//! the simulator's truth, which the supervisor never sees.
+//! `supervisor calibrate camera` and `supervisor calibrate touch` on a simulated cell whose truth
+//! is perturbed (issue 16 §2): the arm moves through the planned views and touches only once
+//! confirmed, and the calibration recovers the simulator's truth (camera, hand-eye, table plane,
+//! tray), which the supervisor never sees.
 
 use std::io::Write as _;
 use std::process::{Command, Stdio};
@@ -8,7 +9,7 @@ use tidyarm_harness::calibrate_cell::{self, CalibrateArgs};
 use tidyarm_tests::{bin, cell_binaries, config_path, repo_root, temp_path, unique_prefix};
 
 #[test]
-fn calibrate_camera_on_a_perturbed_simulated_cell_recovers_its_truth() {
+fn calibrating_a_perturbed_simulated_cell_recovers_its_camera_table_and_tray() {
     cell_binaries();
     let out = temp_path(&format!("{}cal", unique_prefix("calib_cam")));
     let _ = std::fs::remove_dir_all(&out);
@@ -17,6 +18,10 @@ fn calibrate_camera_on_a_perturbed_simulated_cell_recovers_its_truth() {
         scenario: repo_root().join("scenarios/calibration/chessboard.toml"),
         perturb: Some(4),
         views: 15,
+        no_touch: false,
+        // the fewest the plane and the floor need (the defaults' figures: the closing note)
+        table_points: 3,
+        tray_points: 1,
         out: out.clone(),
     })
     .unwrap_or_else(|e| panic!("{e:#}"));
@@ -40,6 +45,18 @@ fn calibrate_camera_on_a_perturbed_simulated_cell_recovers_its_truth() {
         "{check:?}"
     );
     assert!(check.nominal_table_height_err_mm.abs() > 2.0, "{check:?}");
+    // the table by touch, the tray by touch and its frame
+    assert!(check.table_tilt_err_deg <= 0.05, "{check:?}");
+    assert!(check.tray_corner_err_mm <= 2.0, "{check:?}");
+    assert!(check.tray_yaw_err_deg.abs() <= 0.2, "{check:?}");
+    assert!(check.nominal_tray_corner_err_mm > 5.0, "{check:?}");
+    let file = std::fs::read_to_string(out.join("calibration.toml")).unwrap();
+    for key in ["[camera]", "T_flange_camera", "T_base_table", "T_base_tray"] {
+        assert!(
+            file.contains(key),
+            "{key} missing from the calibration:\n{file}"
+        );
+    }
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("calibration.json")).unwrap())
             .unwrap();
@@ -48,6 +65,9 @@ fn calibrate_camera_on_a_perturbed_simulated_cell_recovers_its_truth() {
         "calibration.md",
         "calibration-corners.png",
         "calibration-poses.json",
+        "calibration-touch.md",
+        "calibration-touch.json",
+        "calibration-tray.png",
     ] {
         assert!(out.join(f).is_file(), "{f}");
     }
@@ -86,6 +106,60 @@ fn without_confirmation_nothing_moves_and_no_calibration_is_written() {
     );
     assert!(out.join("calibration-poses.json").is_file());
     assert!(!out.join("calibration.toml").exists());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn touches_without_confirmation_move_nothing_and_write_no_calibration() {
+    let sup = bin("supervisor", "supervisor");
+    let out = temp_path(&format!("{}notouch", unique_prefix("touch_no")));
+    let _ = std::fs::remove_dir_all(&out);
+    let mut child = Command::new(&sup)
+        .args(["calibrate", "touch", "--config"])
+        .arg(config_path())
+        .args([
+            "--prefix",
+            &unique_prefix("touch_no"),
+            "--timeout-s",
+            "2",
+            "--out",
+        ])
+        .arg(&out)
+        .stdin(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(b"n\n").unwrap();
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(err.contains("did not confirm"), "{err}");
+    assert!(
+        err.contains("[y/N]") && err.contains("6: tray floor"),
+        "the touches are listed first: {err}"
+    );
+    assert!(out.join("calibration-touch-points.json").is_file());
+    assert!(!out.join("calibration.toml").exists());
+    // too few points for a plane is refused before anything is asked
+    let o = Command::new(&sup)
+        .args([
+            "calibrate",
+            "touch",
+            "--yes",
+            "--table-points",
+            "2",
+            "--config",
+        ])
+        .arg(config_path())
+        .args(["--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("too few for a plane"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
 

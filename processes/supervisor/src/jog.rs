@@ -646,58 +646,29 @@ fn teach(
     q: &JointVector,
     task: &Task,
 ) -> Result<Config> {
-    let before = std::fs::read_to_string(file).ok();
-    let text = before.clone().unwrap_or_default();
-    let header: String = text
-        .lines()
-        .take_while(|l| l.starts_with('#'))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    let mut table: toml::Table =
-        toml::from_str(&text).with_context(|| format!("unable to parse {}", file.display()))?;
-    let cell = table
-        .entry("cell")
-        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let toml::Value::Table(cell) = cell else {
-        bail!("{}: `cell` is not a table", file.display());
-    };
-    match which {
-        CellPose::Start => {
-            cell.insert(
-                "start_q_rad".into(),
-                toml::Value::Array(q.iter().map(|v| toml::Value::Float(*v)).collect()),
-            );
-        }
-        CellPose::Handover => {
-            let p = Pose::from_isometry(&task.tcp(q));
-            let arr = |v: [f64; 3]| {
-                toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect())
-            };
-            let mut t = toml::Table::new();
-            t.insert("xyz_m".into(), arr(p.xyz_m));
-            t.insert("rpy_rad".into(), arr(p.rpy_rad));
-            cell.insert("T_base_handover".into(), toml::Value::Table(t));
-        }
-    }
-    let header = if header.is_empty() {
-        "# tidyarm calibration file: cell poses taught by supervisor jog\n".to_string()
-    } else {
-        header
-    };
-    let new_text = format!("{header}\n{}", toml::to_string(&table)?);
-    // the config as its file says, without the calibration it may name
-    let base_text = std::fs::read_to_string(config)
-        .with_context(|| format!("unable to read {}", config.display()))?;
-    let base = Config::from_toml_str(&base_text, config)?;
-    base.with_calibration_str(&new_text, file)
-        .with_context(|| format!("the taught pose would make {} invalid", file.display()))?;
-    let tmp = file.with_extension("toml.tmp");
-    std::fs::write(&tmp, &new_text)
-        .with_context(|| format!("unable to write {}", tmp.display()))?;
-    std::fs::rename(&tmp, file).with_context(|| format!("unable to replace {}", file.display()))?;
-    let mut loaded = base.with_calibration_file(file)?;
-    loaded.source = Some(config.to_path_buf());
-    Ok(loaded)
+    use crate::calibrate::output::{pose_value, table_at, update_calibration_file};
+    update_calibration_file(
+        config,
+        Some(file),
+        file,
+        "tidyarm calibration file: cell poses taught by supervisor jog",
+        |table| {
+            let cell = table_at(table, &["cell"])?;
+            match which {
+                CellPose::Start => {
+                    cell.insert(
+                        "start_q_rad".into(),
+                        toml::Value::Array(q.iter().map(|v| toml::Value::Float(*v)).collect()),
+                    );
+                }
+                CellPose::Handover => {
+                    cell.insert("T_base_handover".into(), pose_value(&task.tcp(q)));
+                }
+            }
+            Ok(())
+        },
+    )
+    .with_context(|| format!("unable to teach {which:?} into {}", file.display()))
 }
 
 #[cfg(test)]

@@ -81,6 +81,53 @@ enum CalibrateCmd {
         #[arg(long, default_value_t = 60.0)]
         timeout_s: f64,
     },
+    /// The table plane and the tray by guarded touches of the TCP (the table at three or more
+    /// points, the tray floor), and the tray's position and turn from a frame taken straight
+    /// above it with the calibrated camera. The touches are listed first (and written to
+    /// OUT/calibration-touch-points.json); the arm moves only after the operator confirms (or
+    /// with --yes). Writes OUT/calibration.toml: the calibration it started from (--calibration,
+    /// else the config's [paths] calibration) with [cell.table] T_base_table and [cell.tray]
+    /// T_base_tray set; OUT/calibration-touch.md/.json and OUT/calibration-tray.png. On a real
+    /// cell: T1 mode, the enabling switch held, the table clear at the touches, the tray empty.
+    Touch {
+        /// System configuration.
+        #[arg(long, default_value = "config/tidyarm.toml")]
+        config: PathBuf,
+        /// A calibration file (the camera's) loaded over the config; its keys are kept in the
+        /// output.
+        #[arg(long)]
+        calibration: Option<PathBuf>,
+        #[command(flatten)]
+        ipc: IpcArgs,
+        /// Touches on the table (at least 3; more give a residual).
+        #[arg(long, default_value_t = 4)]
+        table_points: usize,
+        /// Touches on the tray floor.
+        #[arg(long, default_value_t = 2)]
+        tray_points: usize,
+        /// Each descent starts this far above the surface's nominal height and ends this far
+        /// below it (m).
+        #[arg(long, default_value_t = 0.015)]
+        search_m: f64,
+        /// Speed of the guarded descents (m/s, at most 0.03).
+        #[arg(long, default_value_t = 0.01)]
+        speed_mps: f64,
+        /// The table's touches may lie this far from one plane (m).
+        #[arg(long, default_value_t = 0.0015)]
+        max_plane_residual_m: f64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Move without asking.
+        #[arg(long)]
+        yes: bool,
+        /// Seconds (robot time) the arm rests over the tray before its frame counts.
+        #[arg(long, default_value_t = 0.3)]
+        settle_s: f64,
+        /// Seconds (wall) to wait for the servo's first state, a move's end or a frame.
+        #[arg(long, default_value_t = 60.0)]
+        timeout_s: f64,
+    },
 }
 
 /// `NxMxS` → inner corners and square size.
@@ -226,7 +273,8 @@ enum Cmd {
         #[arg(long, default_value_t = supervisor::app::task::UNKNOWN_HEIGHT_M)]
         object_height_m: f64,
     },
-    /// Commissioning: calibrate the wrist camera on a running cell (issue 16 §2).
+    /// Commissioning on a running cell (issue 16 §2): the wrist camera (`camera`), the table
+    /// plane and the tray (`touch`).
     Calibrate {
         #[command(subcommand)]
         what: CalibrateCmd,
@@ -499,6 +547,62 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     "hand_eye_method": c.hand_eye[0].method,
                     "fx": c.intrinsics.fx, "fy": c.intrinsics.fy,
                     "cx": c.intrinsics.cx, "cy": c.intrinsics.cy,
+                })
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Calibrate {
+            what:
+                CalibrateCmd::Touch {
+                    config,
+                    calibration,
+                    ipc,
+                    table_points,
+                    tray_points,
+                    search_m,
+                    speed_mps,
+                    max_plane_residual_m,
+                    out,
+                    yes,
+                    settle_s,
+                    timeout_s,
+                },
+        } => {
+            if !(timeout_s.is_finite() && timeout_s > 0.0) {
+                anyhow::bail!("--timeout-s {timeout_s} must be a positive number of seconds");
+            }
+            if !(max_plane_residual_m.is_finite() && max_plane_residual_m > 0.0) {
+                anyhow::bail!("--max-plane-residual-m {max_plane_residual_m} must be positive");
+            }
+            let r = supervisor::calibrate::touch_run::calibrate_touch(
+                &supervisor::calibrate::touch_run::TouchCalibrationOptions {
+                    config,
+                    calibration,
+                    ipc: ipc.setup(),
+                    touch: supervisor::calibrate::touch::TouchOptions {
+                        table_points,
+                        tray_points,
+                        search_m,
+                        ..Default::default()
+                    },
+                    speed_mps,
+                    max_plane_residual_m,
+                    max_floor_spread_m: 0.002,
+                    out,
+                    yes,
+                    settle_s,
+                    timeout: std::time::Duration::from_secs_f64(timeout_s),
+                },
+            )?;
+            println!(
+                "{}",
+                serde_json::json!({
+                    "calibration_file": r.calibration_file,
+                    "table_touches": r.table_touches.len(),
+                    "plane_max_residual_mm": r.plane.max_residual_m() * 1e3,
+                    "T_base_table": r.t_base_table,
+                    "tray_floor_z_m": r.tray_floor_z_m,
+                    "T_base_tray": r.t_base_tray,
                 })
             );
             Ok(ExitCode::SUCCESS)

@@ -384,6 +384,44 @@ impl Task {
         })
     }
 
+    /// Commissioning: from `from` (in contact when `lifts_off`) up to travel height, across over
+    /// `at` (base x, y; z the surface's nominal height), down to `search_m` above it, then the
+    /// guarded descent at `speed_mps` to `search_m` below it: a touch that finds the surface
+    /// anywhere within ±`search_m` of where the config says it is. The tool points down with
+    /// the start pose's jaw direction.
+    pub fn touch_moves(
+        &self,
+        from: &Isometry3<f64>,
+        at: &Vector3<f64>,
+        search_m: f64,
+        speed_mps: f64,
+        lifts_off: bool,
+    ) -> (SequenceMove, SequenceMove) {
+        let mut geo = self.geo.clone();
+        geo.guarded_clearance_m = search_m;
+        geo.overtravel_m = search_m;
+        geo.guarded_speed_mps = speed_mps;
+        let travel_z = self.travel_z(0.0).max(at.z + search_m + geo.pre_approach_m);
+        let target = down_pose(&Isometry3::identity(), *at, jaw_yaw(&self.geo.start));
+        let lift = SequenceGeometry::above(from, (travel_z - from.translation.z).max(0.0));
+        let over = Isometry3::from_parts(Translation3::new(at.x, at.y, travel_z), target.rotation);
+        geo.approach_then_descent(GuardedApproach {
+            name: "touch".into(),
+            via: vec![
+                (geo.wp(lift), "up to travel height".into()),
+                (geo.wp(over), "across over the touch point".into()),
+            ],
+            approach_label: "down over the touch point".into(),
+            target,
+            contact_z: at.z,
+            obstacle_top_z: at.z,
+            held: None,
+            thesis: vec![],
+            lifts_off,
+            finger_half_span_m: self.open_span(),
+        })
+    }
+
     /// Back up to the guarded start over a slot after landing on something.
     pub fn back_off(&self, from: &Isometry3<f64>, opening_m: f64) -> SequenceMove {
         let up =

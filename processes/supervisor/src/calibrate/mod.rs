@@ -14,6 +14,9 @@ pub mod output;
 pub mod poses;
 pub mod run;
 pub mod solve;
+pub mod touch;
+pub mod touch_run;
+pub mod tray;
 
 pub use board::{Board, detect_corners};
 pub use output::{calibration_toml, write_corner_picture};

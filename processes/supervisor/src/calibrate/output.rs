@@ -1,6 +1,6 @@
 //! What a calibration writes: the calibration file in the config's own keys (`[camera]`,
-//! `[cell.table]`), which `[paths] calibration` loads over the config, and a picture of the
-//! detected corners.
+//! `[cell.table]`, `[cell.tray]`, the taught cell poses), which `[paths] calibration` loads over
+//! the config, and pictures of what was detected.
 
 use std::fmt::Write as _;
 
@@ -166,4 +166,152 @@ pub fn poses_svg(
     );
     s.push_str("</svg>\n");
     s
+}
+
+/// Sets keys of a calibration file and writes it: starts from `from` (its keys and its header
+/// comments; `None` or a missing file: empty), lets `edit` change the keys, heads the result with
+/// the header plus `comment` (unless the header already says it), checks that it loads over the
+/// configuration `config` as that file says (without the calibration it may name) and writes it
+/// to `to` atomically. Returns the configuration with the new file loaded over it.
+pub fn update_calibration_file(
+    config: &std::path::Path,
+    from: Option<&std::path::Path>,
+    to: &std::path::Path,
+    comment: &str,
+    edit: impl FnOnce(&mut toml::Table) -> anyhow::Result<()>,
+) -> anyhow::Result<rt_config::Config> {
+    use anyhow::Context as _;
+    let text = match from {
+        Some(f) if f.exists() => {
+            std::fs::read_to_string(f).with_context(|| format!("unable to read {}", f.display()))?
+        }
+        _ => String::new(),
+    };
+    let origin = from.unwrap_or(to);
+    let mut header: String = text
+        .lines()
+        .take_while(|l| l.starts_with('#'))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let line = format!("# {comment}\n");
+    if !header.contains(&line) {
+        header.push_str(&line);
+    }
+    let mut table: toml::Table =
+        toml::from_str(&text).with_context(|| format!("unable to parse {}", origin.display()))?;
+    edit(&mut table)?;
+    let new_text = format!("{header}\n{}", toml::to_string(&table)?);
+    let base_text = std::fs::read_to_string(config)
+        .with_context(|| format!("unable to read {}", config.display()))?;
+    let base = rt_config::Config::from_toml_str(&base_text, config)?;
+    base.with_calibration_str(&new_text, to)
+        .with_context(|| format!("the new values would make {} invalid", to.display()))?;
+    let tmp = to.with_extension("toml.tmp");
+    std::fs::write(&tmp, &new_text)
+        .with_context(|| format!("unable to write {}", tmp.display()))?;
+    std::fs::rename(&tmp, to).with_context(|| format!("unable to replace {}", to.display()))?;
+    let mut loaded = base.with_calibration_file(to)?;
+    loaded.source = Some(config.to_path_buf());
+    Ok(loaded)
+}
+
+/// `table.section.subsection…` as a table, made where missing; an error names a key that holds
+/// something else.
+pub fn table_at<'a>(
+    table: &'a mut toml::Table,
+    path: &[&str],
+) -> anyhow::Result<&'a mut toml::Table> {
+    let mut t = table;
+    for (i, key) in path.iter().enumerate() {
+        let v = t
+            .entry(key.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        let toml::Value::Table(next) = v else {
+            anyhow::bail!("`{}` is not a table", path[..=i].join("."));
+        };
+        t = next;
+    }
+    Ok(t)
+}
+
+/// A pose as the config writes it (`{ xyz_m = [...], rpy_rad = [...] }`).
+pub fn pose_value(p: &Isometry3<f64>) -> toml::Value {
+    let p = Pose::from_isometry(p);
+    let arr = |v: [f64; 3]| toml::Value::Array(v.iter().map(|x| toml::Value::Float(*x)).collect());
+    let mut t = toml::Table::new();
+    t.insert("xyz_m".into(), arr(p.xyz_m));
+    t.insert("rpy_rad".into(), arr(p.rpy_rad));
+    toml::Value::Table(t)
+}
+
+/// The tray's frame with what was found drawn on it: the outline where the config places the
+/// tray (red), every edge point (yellow), the found outline and its corners (green), the minimum
+/// corner labelled.
+pub fn write_tray_picture(
+    path: &std::path::Path,
+    img: &super::tray::GreyImage<'_>,
+    nominal_px: &[[f64; 2]; 4],
+    found: &super::tray::TrayFound,
+) -> anyhow::Result<()> {
+    let (w, h) = (img.width as usize, img.height as usize);
+    let mut grey =
+        Mat::new_rows_cols_with_default(h as i32, w as i32, core::CV_8UC1, Scalar::all(0.0))?;
+    {
+        let bytes = grey.data_bytes_mut()?;
+        for y in 0..h {
+            bytes[y * w..(y + 1) * w]
+                .copy_from_slice(&img.data[y * img.stride..y * img.stride + w]);
+        }
+    }
+    let mut bgr = Mat::default();
+    opencv::imgproc::cvt_color_def(&grey, &mut bgr, opencv::imgproc::COLOR_GRAY2BGR)?;
+    let pt = |p: &[f64; 2]| Point::new(p[0].round() as i32, p[1].round() as i32);
+    let outline = |bgr: &mut Mat, c: &[[f64; 2]; 4], colour: Scalar| -> opencv::Result<()> {
+        for i in 0..4 {
+            opencv::imgproc::line(
+                bgr,
+                pt(&c[i]),
+                pt(&c[(i + 1) % 4]),
+                colour,
+                1,
+                opencv::imgproc::LINE_AA,
+                0,
+            )?;
+        }
+        Ok(())
+    };
+    let red = Scalar::new(0.0, 0.0, 255.0, 0.0);
+    let green = Scalar::new(0.0, 200.0, 0.0, 0.0);
+    let yellow = Scalar::new(0.0, 220.0, 255.0, 0.0);
+    outline(&mut bgr, nominal_px, red)?;
+    for p in &found.edge_px {
+        opencv::imgproc::circle(&mut bgr, pt(p), 1, yellow, -1, opencv::imgproc::LINE_8, 0)?;
+    }
+    outline(&mut bgr, &found.corners_px, green)?;
+    for c in &found.corners_px {
+        opencv::imgproc::circle(&mut bgr, pt(c), 4, green, 1, opencv::imgproc::LINE_AA, 0)?;
+    }
+    opencv::imgproc::put_text_def(
+        &mut bgr,
+        "tray origin",
+        Point::new(
+            found.corners_px[0][0] as i32 + 6,
+            found.corners_px[0][1] as i32 - 6,
+        ),
+        opencv::imgproc::FONT_HERSHEY_SIMPLEX,
+        0.45,
+        green,
+    )?;
+    opencv::imgproc::put_text_def(
+        &mut bgr,
+        "red: the config's tray   yellow: edges found   green: the tray found",
+        Point::new(8, 18),
+        opencv::imgproc::FONT_HERSHEY_SIMPLEX,
+        0.45,
+        Scalar::new(255.0, 255.0, 255.0, 0.0),
+    )?;
+    if !opencv::imgcodecs::imwrite_def(path, &bgr)? {
+        anyhow::bail!("unable to write the tray picture {}", path.display());
+    }
+    Ok(())
 }

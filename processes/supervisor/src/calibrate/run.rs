@@ -13,7 +13,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, anyhow, bail};
 use rt_config::Config;
 use serde::Serialize;
-use shared_types::frame::{FRAME_JOINTS_VALID, frame_subscriber, open_camera_frame};
+use shared_types::frame::{
+    FRAME_JOINTS_VALID, FrameHeader, FrameSubscriber, frame_subscriber, open_camera_frame,
+};
 use shared_types::ipc::IpcSetup;
 use shared_types::kinematics::JointVector;
 use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus};
@@ -113,7 +115,12 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
             p.board_centre_px[1]
         );
     }
-    if !opts.yes && !confirm(poses.len())? {
+    if !opts.yes
+        && !confirm(&format!(
+            "calibrate camera: move the arm through these {} views? Keep the cell clear.",
+            poses.len()
+        ))?
+    {
         bail!("the operator did not confirm the motion; nothing moved");
     }
 
@@ -126,7 +133,6 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     )?;
     let frame_svc = open_camera_frame(&node)?;
     let frames = frame_subscriber(&frame_svc)?;
-    let deadline = Instant::now() + opts.timeout;
     motion.wait_until(opts.timeout, |_| true).with_context(|| {
         format!(
             "no robot state within {:?}: is fri-servo running on this prefix?",
@@ -147,29 +153,13 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
             .map_err(|e| anyhow!("unable to plan the move to view {} since {e}", i + 1))?;
         execute(&mut motion, &planned.commands(1, 0), &name, opts.timeout)?;
         let settle_ns = motion.robot_time_ns() + (opts.settle_s * 1e9) as u64;
-        let frame = loop {
-            if Instant::now() > deadline + opts.timeout * (i as u32 + 1) {
-                bail!(
-                    "no camera frame after view {} settled: is camera-grabber running?",
-                    i + 1
-                );
-            }
-            motion.tick(Duration::from_millis(5))?;
-            let mut got = None;
-            while let Some(f) = frames
-                .receive()
-                .map_err(|e| anyhow!("unable to receive camera/frame since {e:?}"))?
-            {
-                let h = *f.user_header();
-                if h.capture_robot_time_ns >= settle_ns && h.flags & FRAME_JOINTS_VALID != 0 {
-                    got = Some((h, f.payload().to_vec()));
-                }
-            }
-            if let Some(g) = got {
-                break g;
-            }
-        };
-        let (h, data) = frame;
+        let (h, data) = capture_after(
+            &mut motion,
+            &frames,
+            settle_ns,
+            opts.timeout,
+            &format!("view {}", i + 1),
+        )?;
         let (data, stride) = grey(&data, &h)?;
         let t_base_flange = arm.fk_flange(&h.q_rad);
         let found = detect_corners(&data, h.width, h.height, stride, &opts.board)?;
@@ -273,8 +263,40 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     Ok(report)
 }
 
+/// The first `camera/frame` captured at or after robot time `after_ns` with the joints measured
+/// at its capture, ticking the motion client meanwhile (keep-alives, the lockstep clock);
+/// `what` names the pose in the error after `timeout` of wall time.
+pub(super) fn capture_after(
+    motion: &mut MotionClient,
+    frames: &FrameSubscriber,
+    after_ns: u64,
+    timeout: Duration,
+    what: &str,
+) -> Result<(FrameHeader, Vec<u8>)> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if Instant::now() > deadline {
+            bail!("no camera frame within {timeout:?} at {what}: is camera-grabber running?");
+        }
+        motion.tick(Duration::from_millis(5))?;
+        let mut got = None;
+        while let Some(f) = frames
+            .receive()
+            .map_err(|e| anyhow!("unable to receive camera/frame since {e:?}"))?
+        {
+            let h = *f.user_header();
+            if h.capture_robot_time_ns >= after_ns && h.flags & FRAME_JOINTS_VALID != 0 {
+                got = Some((h, f.payload().to_vec()));
+            }
+        }
+        if let Some(g) = got {
+            return Ok(g);
+        }
+    }
+}
+
 /// The frame as 8-bit grey and its stride (BGR/RGB by the Rec. 601 luma weights).
-fn grey(data: &[u8], h: &shared_types::frame::FrameHeader) -> Result<(Vec<u8>, usize)> {
+pub(super) fn grey(data: &[u8], h: &shared_types::frame::FrameHeader) -> Result<(Vec<u8>, usize)> {
     use shared_types::frame::PixelFormat;
     let (w, rows, stride) = (h.width as usize, h.height as usize, h.stride as usize);
     let bpp = match h.pixel_format {
@@ -316,8 +338,9 @@ fn grey(data: &[u8], h: &shared_types::frame::FrameHeader) -> Result<(Vec<u8>, u
     Ok((out, w))
 }
 
-fn confirm(n: usize) -> Result<bool> {
-    eprint!("calibrate camera: move the arm through these {n} views? Keep the cell clear. [y/N] ");
+/// Asks `question` on the terminal; true only for a yes.
+pub(super) fn confirm(question: &str) -> Result<bool> {
+    eprint!("{question} [y/N] ");
     std::io::stderr().flush().ok();
     let mut line = String::new();
     std::io::stdin()
@@ -327,7 +350,8 @@ fn confirm(n: usize) -> Result<bool> {
     Ok(matches!(line.trim(), "y" | "Y" | "yes"))
 }
 
-fn execute(
+/// Sends a planned move and ticks until it finishes; any other end is an error naming it.
+pub(super) fn execute(
     motion: &mut MotionClient,
     cmds: &[shared_types::motion::MotionCommand],
     name: &str,
@@ -344,6 +368,15 @@ fn execute(
         motion.tick(Duration::from_millis(5))?;
         match motion.status(&ticket) {
             MotionStatus::Finished { .. } => return Ok(()),
+            MotionStatus::Rejected { id, reason } => {
+                bail!(
+                    "move {name}: the servo rejected its command {id} ({}); nothing of it moved",
+                    reason.map_or(
+                        "a reason this build does not know".to_string(),
+                        |r| format!("{r:?}")
+                    )
+                )
+            }
             st if st.is_terminal() => {
                 bail!(
                     "move {name} ended as {} (the arm stays where it stopped)",

@@ -76,6 +76,7 @@
 //! | | | | `start` after `ack` | `recover`: an object in the jaws goes to its slot (`transfer`) or to the handover; empty jaws: up and to the start pose → `look` / next tray object |
 
 mod driver;
+pub(crate) use driver::joints_of;
 mod states;
 #[cfg(test)]
 mod tests;
