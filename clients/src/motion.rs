@@ -677,6 +677,12 @@ impl MotionClient {
         self.latest
     }
 
+    /// The lease of the commands sent from now on and of the keep-alives, s of robot time
+    /// (a motion already under way keeps the lease it has until its next keep-alive).
+    pub fn set_lease_s(&mut self, lease_s: f64) {
+        self.opts.lease_s = lease_s;
+    }
+
     /// The newest state received.
     pub fn latest(&self) -> Option<&RobotState> {
         self.latest.as_ref()

@@ -95,9 +95,11 @@ pub mod state_code {
     pub const DONE: u32 = 25;
     /// Waiting for the operator to confirm the person cleared the tray.
     pub const WAIT_CLEARED: u32 = 26;
+    /// Commissioning: the arm moves hold-to-run while `jog` commands keep coming.
+    pub const JOGGING: u32 = 27;
 
     /// Names, indexed by code (snake_case, as `ctl status --json` prints them).
-    pub const NAMES: [&str; 27] = [
+    pub const NAMES: [&str; 28] = [
         "idle",
         "reference_gripper",
         "to_start",
@@ -125,6 +127,7 @@ pub mod state_code {
         "faulted",
         "done",
         "wait_cleared",
+        "jogging",
     ];
 }
 
@@ -375,6 +378,9 @@ pub mod command_code {
     pub const CONFIRM_CLEARED: u32 = 6;
     /// Acknowledge a fault or a stop.
     pub const ACK: u32 = 7;
+    /// Jog hold-to-run (`arg` = the jog step, `supervisor::jog::JogCommand::to_arg`; 0 = end
+    /// jogging); a step continues only while the command keeps coming.
+    pub const JOG: u32 = 8;
 }
 
 /// Decoded operator command.
@@ -394,11 +400,13 @@ pub enum OperatorCommandKind {
     ConfirmCleared,
     /// `ack`.
     Ack,
+    /// `jog`.
+    Jog,
 }
 
 impl OperatorCommandKind {
     /// Every command.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 8] = [
         Self::Start,
         Self::Pause,
         Self::Resume,
@@ -406,6 +414,7 @@ impl OperatorCommandKind {
         Self::Unpack,
         Self::ConfirmCleared,
         Self::Ack,
+        Self::Jog,
     ];
     /// Wire code.
     pub fn code(self) -> u32 {
@@ -417,6 +426,7 @@ impl OperatorCommandKind {
             Self::Unpack => command_code::UNPACK,
             Self::ConfirmCleared => command_code::CONFIRM_CLEARED,
             Self::Ack => command_code::ACK,
+            Self::Jog => command_code::JOG,
         }
     }
     /// Decodes a wire code.
@@ -433,6 +443,7 @@ impl OperatorCommandKind {
             Self::Unpack => "unpack",
             Self::ConfirmCleared => "confirm-cleared",
             Self::Ack => "ack",
+            Self::Jog => "jog",
         }
     }
     /// Parses a command-line name.

@@ -1,6 +1,7 @@
-//! `supervisor jog` on a simulated cell (issue 16 §3): hold-to-run steps, a taught handover pose
-//! that reloads from the calibration file, and a taught start configuration that `goto start`
-//! reaches.
+//! `supervisor jog` on a simulated cell (issue 16 §3), through `supervisor serve`'s state
+//! machine: hold-to-run steps, `pause` and `resume` reaching a jog, a taught handover pose that
+//! reloads from the calibration file, and a taught start configuration that `goto start` reaches
+//! (serve reloads the calibration its config names).
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
@@ -10,6 +11,8 @@ use std::time::{Duration, Instant};
 use shared_types::ipc::create_node;
 use shared_types::services::open_robot_state;
 use shared_types::state::RobotState;
+use shared_types::supervisor::open_supervisor_status;
+use tidyarm_client::procgroup::ManagedChild;
 use tidyarm_harness::cell::{SimCell, SimCellOptions};
 use tidyarm_tests::{bin, cell_binaries, config_path, repo_root, temp_path, unique_prefix};
 
@@ -81,14 +84,63 @@ fn jog_is_hold_to_run_and_taught_poses_reload_and_are_reached() {
         .subscriber_builder()
         .create()
         .unwrap();
+    // serve's config: the cell's, naming the calibration file teach writes
     let cal = out.join("taught.toml");
+    std::fs::write(&cal, "# poses taught by the jog test\n").unwrap();
+    let mut serve_cfg: toml::Table =
+        toml::from_str(&std::fs::read_to_string(cell.config_path()).unwrap()).unwrap();
+    serve_cfg
+        .entry("paths")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+        .as_table_mut()
+        .unwrap()
+        .insert(
+            "calibration".into(),
+            toml::Value::String(cal.to_string_lossy().into_owned()),
+        );
+    let serve_toml = out.join("serve.toml");
+    std::fs::write(&serve_toml, toml::to_string(&serve_cfg).unwrap()).unwrap();
+    let mut serve = ManagedChild::spawn(
+        cell.participant("supervisor", "supervisor")
+            .args([
+                "serve".to_string(),
+                "--config".into(),
+                serve_toml.to_string_lossy().into_owned(),
+                "--ipc-config".into(),
+                cell.ipc_config().to_string_lossy().into_owned(),
+                "--out".into(),
+                out.join("serve").to_string_lossy().into_owned(),
+            ])
+            .stderr_to(out.join("serve.log"))
+            .stop_grace(Duration::from_secs(20)),
+    )
+    .expect("supervisor serve starts");
+    let status = open_supervisor_status(&node)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let up_by = Instant::now() + Duration::from_secs(120);
+    let mut last_status = None;
+    while last_status.is_none() {
+        assert!(Instant::now() < up_by, "supervisor serve did not come up");
+        while let Ok(Some(s)) = status.receive() {
+            last_status = Some(*s.payload());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let state_now = |last: &mut Option<shared_types::supervisor::SupervisorStatus>| {
+        while let Ok(Some(s)) = status.receive() {
+            *last = Some(*s.payload());
+        }
+        shared_types::supervisor::state_name(last.map_or(u32::MAX, |s| s.state))
+    };
     let mut child = Command::new(bin("supervisor", "supervisor"))
         .args(["jog", "--config"])
-        .arg(cell.config_path())
+        .arg(&serve_toml)
         .arg("--ipc-config")
         .arg(cell.ipc_config())
-        .args(["--prefix", &prefix, "--calibration"])
-        .arg(&cal)
+        .args(["--prefix", &prefix])
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(std::fs::File::create(out.join("jog.log")).unwrap())
@@ -110,7 +162,11 @@ fn jog_is_hold_to_run_and_taught_poses_reload_and_are_reached() {
         stdin,
         lines: rx,
     };
-    let log = |what: &str| std::fs::read_to_string(out.join("jog.log")).unwrap_or_default() + what;
+    let log = |what: &str| {
+        std::fs::read_to_string(out.join("jog.log")).unwrap_or_default()
+            + &std::fs::read_to_string(out.join("serve.log")).unwrap_or_default()
+            + what
+    };
 
     let p0 = jog.pose();
     let mut seen: Vec<RobotState> = Vec::new();
@@ -155,6 +211,47 @@ fn jog_is_hold_to_run_and_taught_poses_reload_and_are_reached() {
         }
     }
     assert!(vmax <= 0.05 * 1.1, "TCP speed {vmax} m/s while jogging");
+
+    // the jog goes through serve's state machine: jogging, and pause reaches it
+    assert_eq!(state_now(&mut last_status), "jogging", "{}", log(""));
+    jog.send("z+");
+    std::thread::sleep(Duration::from_millis(30));
+    let o = Command::new(bin("supervisor", "supervisor"))
+        .args(["ctl", "pause", "--ipc-config"])
+        .arg(cell.ipc_config())
+        .args(["--prefix", &prefix])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "ctl pause: {}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    let paused_at = jog.pose();
+    jog.hold("z+", 0.5, &mut || {});
+    std::thread::sleep(Duration::from_millis(300));
+    let still = jog.pose();
+    assert!(
+        (xyz(&still)[2] - xyz(&paused_at)[2]).abs() < 1e-3,
+        "paused: z+ moves nothing ({:?} → {:?})\n{}",
+        xyz(&paused_at),
+        xyz(&still),
+        log("")
+    );
+    assert_eq!(state_now(&mut last_status), "paused");
+    let o = Command::new(bin("supervisor", "supervisor"))
+        .args(["ctl", "resume", "--ipc-config"])
+        .arg(cell.ipc_config())
+        .args(["--prefix", &prefix])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let until = Instant::now() + Duration::from_secs(30);
+    while state_now(&mut last_status) != "jogging" {
+        assert!(Instant::now() < until, "resume did not return to jogging");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let b = xyz(&jog.pose());
 
     // teach the handover here: it reloads from the calibration file
     jog.send("teach handover");
@@ -205,8 +302,19 @@ fn jog_is_hold_to_run_and_taught_poses_reload_and_are_reached() {
         assert!((a - b).abs() < 2e-3, "at {:?}, taught {q_start:?}", q(&at));
     }
     jog.send("quit");
-    let status = jog.child.wait().unwrap();
-    assert!(status.success(), "{}", log(""));
+    let exit = jog.child.wait().unwrap();
+    assert!(exit.success(), "{}", log(""));
+    let until = Instant::now() + Duration::from_secs(30);
+    while state_now(&mut last_status) != "idle" {
+        assert!(
+            Instant::now() < until,
+            "jogging did not end with the jog\n{}",
+            log("")
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    serve.signal(libc::SIGTERM);
+    let _ = serve.wait_timeout(Duration::from_secs(20));
     drop(cell);
     let _ = std::fs::remove_dir_all(&out);
 }

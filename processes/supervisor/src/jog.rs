@@ -1,19 +1,25 @@
 //! `supervisor jog`: moving the arm by hand during commissioning, and teaching the cell's poses
 //! (issue 16 §3).
 //!
+//! **Through the state machine.** This tool moves nothing itself: each motion command goes to
+//! `supervisor serve` as a `jog` operator command (`supervisor/command`), and serve's state
+//! machine jogs (`jogging`, see `app::machine::jogging`), so `pause`, `stop`, the operator page
+//! and every fault apply as in a run. Start serve first.
+//!
 //! **Hold-to-run.** A motion command moves the arm only while it keeps arriving: a held key
 //! repeats it (a terminal's auto-repeat, every 30–50 ms), a script repeats the line. Each
 //! command starts or continues a step of at most 10 mm (Cartesian, the TCP in the base frame),
-//! 2° (tool yaw) or 0.02 rad (one joint) at most 0.05 m/s of TCP speed; the step's motion is kept
-//! alive only while the command came within the last [`JogLimits::hold_s`] of wall time, and its
-//! lease is at most 0.2 s of robot time, so the servo stops the arm when the key is released,
-//! the terminal is lost or this process dies. Every servo limit applies (the servo checks each
-//! command); a servo stop (`supervisor ctl stop`, a contact) ends the step and is reported.
+//! 2° (tool yaw) or 0.02 rad (one joint) at most 0.05 m/s of TCP speed; serve holds the arm once
+//! the command has not come for [`JogLimits::hold_s`] of wall time, and every step's lease is at
+//! most 0.2 s of robot time, so the arm stops when the key is released, the terminal is lost or
+//! a process dies. Every servo limit applies (the servo checks each command); a servo stop or a
+//! contact ends the step.
 //!
 //! **Teach.** `teach start` stores the measured joints as `[cell] start_q_rad`, `teach handover`
 //! the TCP pose as `[cell] T_base_handover`, in the calibration file (`--calibration FILE`, else
 //! the config's `[paths] calibration`); the file must still load over the config afterwards, and
-//! the tool reloads it, so `goto start` / `goto handover` go to the taught pose.
+//! the tool reloads it; when it is the file the config names, it asks serve to reload too, so
+//! `goto start` / `goto handover` go to the taught pose.
 //!
 //! Commands (one per line, or keys on a terminal): `x+ x- y+ y- z+ z-` (keys `d a w s r f`),
 //! `yaw+ yaw-` (`e q`), `j1+` … `j7-` (`1`…`7` +, `!@#$%^&` −), `goto start|handover`,
@@ -33,7 +39,9 @@ use rt_config::{Config, Pose};
 use shared_types::ipc::IpcSetup;
 use shared_types::kinematics::{JOINTS, JointVector};
 use shared_types::motion::{Knot, MotionCommand};
-use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus, MotionTicket};
+use shared_types::services::open_robot_state;
+use shared_types::state::RobotState;
+use shared_types::supervisor::{OperatorCommand, OperatorCommandKind, open_supervisor_command};
 
 use crate::app::task::Task;
 
@@ -134,7 +142,42 @@ impl JogCommand {
         }
     }
 
-    fn moves(&self) -> bool {
+    /// The `jog` operator command's argument for a motion command (never 0: that ends jogging).
+    pub fn to_arg(&self) -> Option<u64> {
+        let neg = |sign: f64| u64::from(sign < 0.0);
+        match *self {
+            Self::Cartesian { axis, sign } if axis < 3 => Some(0x10 + 2 * axis as u64 + neg(sign)),
+            Self::Yaw { sign } => Some(0x20 + neg(sign)),
+            Self::Joint { joint, sign } if joint < JOINTS => {
+                Some(0x30 + 2 * joint as u64 + neg(sign))
+            }
+            Self::Goto(CellPose::Start) => Some(0x40),
+            Self::Goto(CellPose::Handover) => Some(0x41),
+            _ => None,
+        }
+    }
+
+    /// The motion command of a `jog` argument.
+    pub fn from_arg(arg: u64) -> Option<Self> {
+        let sign = |a: u64| if a & 1 == 1 { -1.0 } else { 1.0 };
+        match arg {
+            0x10..=0x15 => Some(Self::Cartesian {
+                axis: ((arg - 0x10) / 2) as usize,
+                sign: sign(arg),
+            }),
+            0x20 | 0x21 => Some(Self::Yaw { sign: sign(arg) }),
+            0x30..=0x3d => Some(Self::Joint {
+                joint: ((arg - 0x30) / 2) as usize,
+                sign: sign(arg),
+            }),
+            0x40 => Some(Self::Goto(CellPose::Start)),
+            0x41 => Some(Self::Goto(CellPose::Handover)),
+            _ => None,
+        }
+    }
+
+    /// Whether it moves the arm.
+    pub fn moves(&self) -> bool {
         matches!(
             self,
             Self::Cartesian { .. } | Self::Yaw { .. } | Self::Joint { .. } | Self::Goto(_)
@@ -212,7 +255,6 @@ pub struct JogOptions {
     pub ipc: IpcSetup,
     /// Where `teach` writes (default: the config's `[paths] calibration`).
     pub calibration: Option<PathBuf>,
-    pub limits: JogLimits,
     /// Wall time for the servo's first state.
     pub timeout: Duration,
 }
@@ -226,12 +268,6 @@ struct PoseReport<'a> {
     tcp: Pose,
     #[serde(skip_serializing_if = "Option::is_none")]
     file: Option<&'a Path>,
-}
-
-struct Active {
-    cmd: JogCommand,
-    ticket: MotionTicket,
-    last_seen: Instant,
 }
 
 /// The input: stdin lines, or keys of a terminal in raw mode.
@@ -331,192 +367,227 @@ impl Drop for RawTerminal {
 
 /// Runs the jog until `quit` or the end of input; the arm is left at rest.
 pub fn run(opts: &JogOptions) -> Result<()> {
-    opts.limits
-        .check()
-        .map_err(|e| anyhow!("unable to jog with these bounds: {e}"))?;
     let mut cfg = Config::load(&opts.config)?;
     let calibration = opts
         .calibration
         .clone()
         .or_else(|| cfg.calibration_source.clone());
+    let serve_loads = cfg.calibration_source.clone();
     let ipc = opts.ipc.config().context("unable to set up iceoryx2")?;
     let node = shared_types::ipc::create_node(&ipc, "supervisor-jog")
         .context("unable to create the jog's node")?;
-    let lease = opts.limits.lease_s.min(cfg.servo.lease_max_s);
-    let mut motion = MotionClient::open(
-        &node,
-        MotionClientOptions::from_config(&cfg, "supervisor-jog").lease_s(lease),
-    )?;
-    motion.wait_until(opts.timeout, |_| true).with_context(|| {
-        format!(
-            "no robot state within {:?}: is fri-servo running on this prefix?",
-            opts.timeout
-        )
-    })?;
-    let mut task = jog_task(&cfg, &opts.limits)?;
+    let states = open_robot_state(&node)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow!("unable to subscribe robot/state since {e:?}"))?;
+    let commands = open_supervisor_command(&node)?
+        .client_builder()
+        .create()
+        .map_err(|e| anyhow!("unable to create a supervisor/command client since {e:?}"))?;
+    let mut latest: Option<RobotState> = None;
+    let deadline = Instant::now() + opts.timeout;
+    while latest.is_none() {
+        if Instant::now() > deadline {
+            bail!(
+                "no robot state within {:?}: is fri-servo running on this prefix?",
+                opts.timeout
+            );
+        }
+        latest = newest(&states, latest)?;
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let mut task = Task::from_config(&cfg)?;
     let (input, _raw) = spawn_input();
     eprintln!(
-        "supervisor jog: hold-to-run at ≤ {:.3} m/s, steps of {:.1} mm / {:.1}° / {:.3} rad; a motion stops {:.2} s after its command stops repeating{}",
-        opts.limits.speed_mps,
-        opts.limits.step_m * 1e3,
-        opts.limits.yaw_step_rad.to_degrees(),
-        opts.limits.joint_step_rad,
-        opts.limits.hold_s,
+        "supervisor jog: hold-to-run through supervisor serve's state machine (pause and stop apply); a step stops when its command stops repeating{}",
         calibration
             .as_ref()
             .map_or(String::new(), |c| format!("; teach writes {}", c.display()))
     );
-    let hold = Duration::from_secs_f64(opts.limits.hold_s);
-    let mut active: Option<Active> = None;
     let mut stdout = std::io::stdout().lock();
+    let mut pending: Vec<Pending> = Vec::new();
+    let mut answered = false;
+    let mut last_refusal = String::new();
+    let mut goto: Option<CellPose> = None;
+    let mut request_id = (std::process::id() as u64) << 32;
+    let mut send = |arg: u64, pending: &mut Vec<Pending>| -> Result<()> {
+        request_id += 1;
+        let mut c = OperatorCommand::new(OperatorCommandKind::Jog, request_id, "supervisor jog");
+        c.arg = arg;
+        let p = commands
+            .send_copy(c)
+            .map_err(|e| anyhow!("unable to send the jog command since {e:?}"))?;
+        pending.push(Pending {
+            p,
+            sent: Instant::now(),
+        });
+        Ok(())
+    };
     'outer: loop {
-        motion.tick(Duration::from_millis(5))?;
-        loop {
-            let msg = match input.try_recv() {
-                Ok(m) => m,
-                Err(mpsc::TryRecvError::Empty) => break,
-                Err(mpsc::TryRecvError::Disconnected) => Input::End,
-            };
-            let line = match msg {
-                Input::End => break 'outer,
-                Input::Line(l) if l.trim().is_empty() => continue,
-                Input::Line(l) => l,
-            };
-            let cmd = match JogCommand::parse(&line) {
-                Ok(c) => c,
-                Err(e) => {
-                    eprintln!("supervisor jog: {e}");
-                    continue;
-                }
-            };
-            match cmd {
-                JogCommand::Quit => break 'outer,
-                JogCommand::Where => {
-                    let s = *motion.latest().expect("a state arrived");
-                    let r = PoseReport {
-                        event: "where",
-                        robot_time_s: s.robot_time_ns as f64 * 1e-9,
-                        q_rad: s.q_msr_rad,
-                        tcp: Pose::from_isometry(&task.tcp(&s.q_msr_rad)),
-                        file: None,
-                    };
-                    writeln!(stdout, "{}", serde_json::to_string(&r)?)?;
-                    stdout.flush()?;
-                }
-                JogCommand::Teach(which) => {
-                    if active.is_some() {
-                        eprintln!("supervisor jog: teach refused while the arm moves");
-                        continue;
+        latest = newest(&states, latest)?;
+        let s = latest.expect("a state arrived");
+        // the supervisor's answers: refusals are shown (once per reason)
+        let mut i = 0;
+        while i < pending.len() {
+            match pending[i].p.receive() {
+                Ok(Some(r)) => {
+                    answered = true;
+                    let r = *r.payload();
+                    if r.accepted == 0 && r.reason_text() != last_refusal {
+                        last_refusal = r.reason_text().to_string();
+                        eprintln!("supervisor jog: refused: {last_refusal}");
+                    } else if r.accepted != 0 {
+                        last_refusal.clear();
                     }
-                    let Some(file) = &calibration else {
-                        eprintln!(
-                            "supervisor jog: teach needs a calibration file: --calibration FILE, or [paths] calibration in the config"
-                        );
-                        continue;
-                    };
-                    let s = *motion.latest().expect("a state arrived");
-                    match teach(&opts.config, file, which, &s.q_msr_rad, &task) {
-                        Ok(reloaded) => {
-                            cfg = reloaded;
-                            task = jog_task(&cfg, &opts.limits)?;
-                            let r = PoseReport {
-                                event: match which {
-                                    CellPose::Start => "taught start",
-                                    CellPose::Handover => "taught handover",
-                                },
-                                robot_time_s: s.robot_time_ns as f64 * 1e-9,
-                                q_rad: s.q_msr_rad,
-                                tcp: Pose::from_isometry(&task.tcp(&s.q_msr_rad)),
-                                file: Some(file),
-                            };
-                            writeln!(stdout, "{}", serde_json::to_string(&r)?)?;
-                            stdout.flush()?;
-                        }
-                        Err(e) => eprintln!("supervisor jog: teach refused: {e:#}"),
-                    }
+                    pending.swap_remove(i);
                 }
-                c if c.moves() => match &mut active {
-                    Some(a) if a.cmd == c => a.last_seen = Instant::now(),
-                    Some(_) => {
-                        // another command: the current one stops first (its lease runs out)
-                        motion.forget();
-                        active = None;
-                    }
-                    // a step starts from rest (the stop of a released one runs out first)
-                    None if motion.latest().is_some_and(|s| s.is_moving()) => {}
-                    None => match start(&mut motion, &task, &cfg, &opts.limits, c) {
-                        Ok(Some(ticket)) => {
-                            active = Some(Active {
-                                cmd: c,
-                                ticket,
-                                last_seen: Instant::now(),
-                            })
-                        }
-                        Ok(None) => {}
-                        Err(e) => eprintln!("supervisor jog: {e:#}"),
-                    },
-                },
-                _ => unreachable!("every command is handled"),
+                Ok(None) if pending[i].sent.elapsed() > Duration::from_secs(2) => {
+                    pending.swap_remove(i);
+                }
+                Ok(None) => i += 1,
+                Err(e) => bail!("unable to receive the supervisor's answer since {e:?}"),
             }
         }
-        let Some((cmd, last_seen, status)) = active
-            .as_ref()
-            .map(|a| (a.cmd, a.last_seen, motion.status(&a.ticket)))
-        else {
-            continue;
+        if !answered
+            && pending
+                .iter()
+                .any(|p| p.sent.elapsed() > opts.timeout.min(Duration::from_secs(2)))
+        {
+            bail!(
+                "no supervisor answered on this prefix: jogging runs through `supervisor serve` (start it first)"
+            );
+        }
+        if let Some(pose) = goto
+            && !s.is_moving()
+            && at_pose(&cfg, &task, &s.q_msr_rad, pose)
+        {
+            goto = None;
+            writeln!(
+                stdout,
+                "{}",
+                serde_json::json!({"event": "reached", "goto": key_line(JogCommand::Goto(pose))})
+            )?;
+            stdout.flush()?;
+        }
+        let msg = match input.recv_timeout(Duration::from_millis(5)) {
+            Ok(m) => m,
+            Err(mpsc::RecvTimeoutError::Timeout) => continue,
+            Err(mpsc::RecvTimeoutError::Disconnected) => Input::End,
         };
-        if last_seen.elapsed() > hold {
-            // released: no more keep-alives, the servo stops the arm within its lease
-            motion.forget();
-            active = None;
-            eprintln!("supervisor jog: released");
-            continue;
-        }
-        match status {
-            MotionStatus::Finished { .. } => {
-                active = None;
-                if matches!(cmd, JogCommand::Goto(_)) {
-                    writeln!(
-                        stdout,
-                        "{}",
-                        serde_json::json!({"event": "reached", "goto": key_line(cmd)})
-                    )?;
-                    stdout.flush()?;
+        let line = match msg {
+            Input::End => break 'outer,
+            Input::Line(l) if l.trim().is_empty() => continue,
+            Input::Line(l) => l,
+        };
+        let cmd = match JogCommand::parse(&line) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("supervisor jog: {e}");
+                continue;
+            }
+        };
+        match cmd {
+            JogCommand::Quit => break 'outer,
+            JogCommand::Where => {
+                let r = PoseReport {
+                    event: "where",
+                    robot_time_s: s.robot_time_ns as f64 * 1e-9,
+                    q_rad: s.q_msr_rad,
+                    tcp: Pose::from_isometry(&task.tcp(&s.q_msr_rad)),
+                    file: None,
+                };
+                writeln!(stdout, "{}", serde_json::to_string(&r)?)?;
+                stdout.flush()?;
+            }
+            JogCommand::Teach(which) => {
+                if s.is_moving() {
+                    eprintln!("supervisor jog: teach refused while the arm moves");
                     continue;
                 }
-                // still held: the next step
-                match start(&mut motion, &task, &cfg, &opts.limits, cmd) {
-                    Ok(Some(ticket)) => {
-                        active = Some(Active {
-                            cmd,
-                            ticket,
-                            last_seen,
-                        })
+                let Some(file) = &calibration else {
+                    eprintln!(
+                        "supervisor jog: teach needs a calibration file: --calibration FILE, or [paths] calibration in the config"
+                    );
+                    continue;
+                };
+                match teach(&opts.config, file, which, &s.q_msr_rad, &task) {
+                    Ok(reloaded) => {
+                        cfg = reloaded;
+                        task = Task::from_config(&cfg)?;
+                        if serve_loads
+                            .as_deref()
+                            .map(std::fs::canonicalize)
+                            .and_then(Result::ok)
+                            == std::fs::canonicalize(file).ok()
+                        {
+                            // supervisor serve loads this file: it reloads, so goto goes there
+                            send(crate::app::machine::JOG_RELOAD, &mut pending)?;
+                        } else {
+                            eprintln!(
+                                "supervisor jog: {} is not the calibration the config names: supervisor serve goes on with the poses it loaded",
+                                file.display()
+                            );
+                        }
+                        let r = PoseReport {
+                            event: match which {
+                                CellPose::Start => "taught start",
+                                CellPose::Handover => "taught handover",
+                            },
+                            robot_time_s: s.robot_time_ns as f64 * 1e-9,
+                            q_rad: s.q_msr_rad,
+                            tcp: Pose::from_isometry(&task.tcp(&s.q_msr_rad)),
+                            file: Some(file),
+                        };
+                        writeln!(stdout, "{}", serde_json::to_string(&r)?)?;
+                        stdout.flush()?;
                     }
-                    Ok(None) => {}
-                    Err(e) => eprintln!("supervisor jog: {e:#}"),
+                    Err(e) => eprintln!("supervisor jog: teach refused: {e:#}"),
                 }
             }
-            st if st.is_terminal() => {
-                eprintln!(
-                    "supervisor jog: the step ended as {} (the arm stays where it stopped)",
-                    st.name()
-                );
-                active = None;
+            c => {
+                let Some(arg) = c.to_arg() else { continue };
+                if let JogCommand::Goto(p) = c {
+                    goto = Some(p);
+                }
+                send(arg, &mut pending)?;
             }
-            _ => {}
         }
     }
-    // the end: let the last motion run out its lease, then wait for rest
-    motion.forget();
-    let rest_by = Instant::now() + Duration::from_secs(5);
-    while Instant::now() < rest_by {
-        motion.tick(Duration::from_millis(5))?;
-        if motion.latest().is_some_and(|s| !s.is_moving()) {
-            break;
-        }
+    // the end: jogging ends in the supervisor (the arm holds)
+    send(crate::app::machine::JOG_END, &mut pending)?;
+    let until = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < until && !pending.is_empty() {
+        pending.retain(|p| !matches!(p.p.receive(), Ok(Some(_))));
+        std::thread::sleep(Duration::from_millis(5));
     }
     Ok(())
+}
+
+/// A jog command on its way.
+struct Pending {
+    p: iceoryx2::pending_response::PendingResponse<
+        iceoryx2::prelude::ipc::Service,
+        OperatorCommand,
+        (),
+        shared_types::supervisor::CommandReply,
+        (),
+    >,
+    sent: Instant,
+}
+
+/// The newest `robot/state`, else `previous`.
+fn newest(
+    sub: &iceoryx2::port::subscriber::Subscriber<iceoryx2::prelude::ipc::Service, RobotState, ()>,
+    previous: Option<RobotState>,
+) -> Result<Option<RobotState>> {
+    let mut latest = previous;
+    while let Some(s) = sub
+        .receive()
+        .map_err(|e| anyhow!("unable to receive robot/state since {e:?}"))?
+    {
+        latest = Some(*s.payload());
+    }
+    Ok(latest)
 }
 
 /// The task with the jog's speed as its TCP limit.
@@ -527,55 +598,91 @@ fn jog_task(cfg: &Config, l: &JogLimits) -> Result<Task> {
     Task::from_config(&c)
 }
 
-/// Plans and sends one step (or the move to a taught pose) from where the arm is; `None` when
-/// there is nothing to do.
-fn start(
-    motion: &mut MotionClient,
-    task: &Task,
-    cfg: &Config,
-    l: &JogLimits,
-    cmd: JogCommand,
-) -> Result<Option<MotionTicket>> {
-    let q0 = motion.latest().expect("a state arrived").q_msr_rad;
-    let here = task.tcp(&q0);
-    let cmds: Vec<MotionCommand> = match cmd {
-        JogCommand::Cartesian { axis, sign } => {
-            let mut to = here;
-            to.translation.vector[axis] += sign * l.step_m;
-            plan(task, &q0, task.move_to("jog", to))?
-        }
-        JogCommand::Yaw { sign } => {
-            let to = Isometry3::from_parts(
-                here.translation,
-                here.rotation
-                    * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), sign * l.yaw_step_rad),
-            );
-            plan(task, &q0, task.move_to("jog", to))?
-        }
-        JogCommand::Joint { joint, sign } => {
-            joint_step(task, cfg, l, &q0, joint, sign * l.joint_step_rad)?
-        }
-        JogCommand::Goto(CellPose::Start) => {
-            let there = task.tcp(&cfg.cell.start_q_rad);
-            if (there.translation.vector - here.translation.vector).norm() < 1e-4
-                && here.rotation.angle_to(&there.rotation) < 1e-4
-            {
-                return Ok(None);
-            }
-            plan(task, &q0, task.to_start(&here, 0.0, false))?
-        }
-        JogCommand::Goto(CellPose::Handover) => {
-            let there = cfg.cell.t_base_handover.isometry();
-            plan(task, &q0, task.move_to("to handover", there))?
-        }
-        _ => return Ok(None),
-    };
-    if cmds.is_empty() {
-        return Ok(None);
+/// What the supervisor's state machine jogs with: the config (for the joint limits and the taught
+/// poses), the task at the jog's speed, and the bounds.
+#[derive(Debug, Clone)]
+pub struct JogSetup {
+    pub cfg: Config,
+    pub task: Task,
+    pub limits: JogLimits,
+}
+
+impl JogSetup {
+    /// Refuses bounds beyond the issue's.
+    pub fn new(cfg: &Config, limits: JogLimits) -> Result<Self> {
+        limits
+            .check()
+            .map_err(|e| anyhow!("unable to jog with these bounds: {e}"))?;
+        Ok(Self {
+            task: jog_task(cfg, &limits)?,
+            cfg: cfg.clone(),
+            limits,
+        })
     }
-    Ok(Some(
-        motion.begin(&cmds).context("unable to send the jog step")?,
-    ))
+
+    /// The motion of one step (or the move to a taught pose) from joints `q0` at rest; `None`
+    /// when there is nothing to do (already there).
+    pub fn plan_step(
+        &self,
+        q0: &JointVector,
+        cmd: JogCommand,
+    ) -> Result<Option<Vec<MotionCommand>>> {
+        let (task, cfg, l) = (&self.task, &self.cfg, &self.limits);
+        let here = task.tcp(q0);
+        let cmds: Vec<MotionCommand> = match cmd {
+            JogCommand::Cartesian { axis, sign } => {
+                let mut to = here;
+                to.translation.vector[axis] += sign * l.step_m;
+                plan(task, q0, task.move_to("jog", to))?
+            }
+            JogCommand::Yaw { sign } => {
+                let to = Isometry3::from_parts(
+                    here.translation,
+                    here.rotation
+                        * UnitQuaternion::from_axis_angle(
+                            &Vector3::z_axis(),
+                            sign * l.yaw_step_rad,
+                        ),
+                );
+                plan(task, q0, task.move_to("jog", to))?
+            }
+            JogCommand::Joint { joint, sign } => {
+                joint_step(task, cfg, l, q0, joint, sign * l.joint_step_rad)?
+            }
+            JogCommand::Goto(pose) => {
+                if at_pose(cfg, task, q0, pose) {
+                    return Ok(None);
+                }
+                match pose {
+                    CellPose::Start => plan(task, q0, task.to_start(&here, 0.0, false))?,
+                    CellPose::Handover => plan(
+                        task,
+                        q0,
+                        task.move_to("to handover", cfg.cell.t_base_handover.isometry()),
+                    )?,
+                }
+            }
+            _ => return Ok(None),
+        };
+        Ok((!cmds.is_empty()).then_some(cmds))
+    }
+}
+
+/// Whether joints `q` are at the taught pose (the start configuration within 2e-3 rad per joint,
+/// the handover TCP within 1 mm and 0.1°).
+pub fn at_pose(cfg: &Config, task: &Task, q: &JointVector, pose: CellPose) -> bool {
+    match pose {
+        CellPose::Start => q
+            .iter()
+            .zip(&cfg.cell.start_q_rad)
+            .all(|(a, b)| (a - b).abs() < 2e-3),
+        CellPose::Handover => {
+            let here = task.tcp(q);
+            let there = cfg.cell.t_base_handover.isometry();
+            (there.translation.vector - here.translation.vector).norm() < 1e-3
+                && here.rotation.angle_to(&there.rotation) < 0.1f64.to_radians()
+        }
+    }
 }
 
 fn plan(

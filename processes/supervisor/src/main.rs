@@ -174,6 +174,15 @@ struct AppArgs {
     /// compares each later run with the one before).
     #[arg(long)]
     compare_with: Option<PathBuf>,
+    /// Jogging (`supervisor jog`): TCP speed, m/s (at most 0.05).
+    #[arg(long, default_value_t = 0.03)]
+    jog_speed_mps: f64,
+    /// Jogging: Cartesian step, m (at most 0.010).
+    #[arg(long, default_value_t = 0.005)]
+    jog_step_m: f64,
+    /// Jogging: joint step, rad (at most 0.05).
+    #[arg(long, default_value_t = 0.02)]
+    jog_joint_step_rad: f64,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -290,18 +299,10 @@ enum Cmd {
         config: PathBuf,
         #[command(flatten)]
         ipc: IpcArgs,
-        /// Where `teach` writes (default: the config's [paths] calibration).
+        /// Where `teach` writes (default: the config's [paths] calibration; supervisor serve
+        /// reloads it when the config names it, so `goto` goes to the taught pose).
         #[arg(long)]
         calibration: Option<PathBuf>,
-        /// TCP speed, m/s (at most 0.05).
-        #[arg(long, default_value_t = 0.03)]
-        speed_mps: f64,
-        /// Cartesian step, m (at most 0.010).
-        #[arg(long, default_value_t = 0.005)]
-        step_m: f64,
-        /// Joint step, rad (at most 0.05).
-        #[arg(long, default_value_t = 0.02)]
-        joint_step_rad: f64,
         /// Seconds (wall) to wait for the servo's first state.
         #[arg(long, default_value_t = 30.0)]
         timeout_s: f64,
@@ -333,6 +334,12 @@ fn service_options(app: AppArgs, out: PathBuf, mode: Mode, label: String) -> Ser
         label,
         attach_timeout: Duration::from_secs_f64(app.attach_timeout_s.max(0.1)),
         compare_with: app.compare_with,
+        jog: supervisor::jog::JogLimits {
+            speed_mps: app.jog_speed_mps,
+            step_m: app.jog_step_m,
+            joint_step_rad: app.jog_joint_step_rad,
+            ..Default::default()
+        },
     }
 }
 
@@ -611,9 +618,6 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
             config,
             ipc,
             calibration,
-            speed_mps,
-            step_m,
-            joint_step_rad,
             timeout_s,
         } => {
             if !(timeout_s.is_finite() && timeout_s > 0.0) {
@@ -623,12 +627,6 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                 config,
                 ipc: ipc.setup(),
                 calibration,
-                limits: supervisor::jog::JogLimits {
-                    speed_mps,
-                    step_m,
-                    joint_step_rad,
-                    ..Default::default()
-                },
                 timeout: std::time::Duration::from_secs_f64(timeout_s),
             })?;
             Ok(ExitCode::SUCCESS)

@@ -31,12 +31,15 @@ pub struct CellMotion {
     pub client: MotionClient,
     stop: StopClient,
     ticket: Option<MotionTicket>,
+    /// The client's own lease (`[supervisor] lease_s`), s.
+    lease_s: f64,
 }
 
 impl CellMotion {
     /// Over an open motion client and stop client.
     pub fn new(client: MotionClient, stop: StopClient) -> Self {
         Self {
+            lease_s: client.options().lease_s,
             client,
             stop,
             ticket: None,
@@ -45,6 +48,10 @@ impl CellMotion {
 }
 
 impl MotionPort for CellMotion {
+    fn set_lease_s(&mut self, lease_s: Option<f64>) {
+        self.client.set_lease_s(lease_s.unwrap_or(self.lease_s));
+    }
+
     fn state(&self) -> Option<RobotState> {
         self.client.latest().copied()
     }

@@ -79,6 +79,9 @@ pub trait MotionPort {
     fn stop(&mut self) -> Result<(), PortError>;
     /// Clears the servo's latched faults (`robot/stop` AckFaults): `ack`.
     fn ack_faults(&mut self) -> Result<(), PortError>;
+    /// The lease of the motions sent from now on and of their keep-alives, s of robot time
+    /// (`None`: the port's own, `[supervisor] lease_s`): jogging's is shorter.
+    fn set_lease_s(&mut self, _lease_s: Option<f64>) {}
 }
 
 /// How a jaw motion ended.

@@ -95,6 +95,8 @@ pub struct ServiceOptions {
     /// A previous run's report.json whose time per phase the (first) report is compared with;
     /// a service compares each later run with the one before.
     pub compare_with: Option<PathBuf>,
+    /// Jogging's bounds (`jog` commands from `supervisor jog`).
+    pub jog: crate::jog::JogLimits,
 }
 
 /// SIGTERM/SIGINT seen.
@@ -219,7 +221,8 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
         wait_for_clearing: opts.mode == Mode::Serve,
         timeouts,
     };
-    let mut machine = Machine::new(Task::from_config(&cfg)?, settings, ledger);
+    let mut machine = Machine::new(Task::from_config(&cfg)?, settings, ledger)
+        .with_jogging(crate::jog::JogSetup::new(&cfg, opts.jog)?);
     {
         let mut io = Io {
             motion: &mut motion,
@@ -396,8 +399,32 @@ pub fn run(opts: &ServiceOptions, notify: &mut dyn FnMut(Lifecycle<'_>)) -> Resu
                         "start: waiting for the servo to command the robot (the KRC's command mode); the run starts then",
                     )
                 }
+                Some(shared_types::supervisor::OperatorCommandKind::Jog)
+                    if c.arg == crate::app::machine::JOG_RELOAD =>
+                {
+                    let r = reload_for_jogging(&opts.config, opts.jog)
+                        .map_err(|e| format!("{e:#}"))
+                        .and_then(|(task, setup)| machine.replace_jogging(task, setup));
+                    tracing::info!("command jog reload from {:?}: {r:?}", c.origin_text());
+                    match r {
+                        Ok(()) => CommandReply::new(
+                            c.request_id,
+                            true,
+                            machine.state().code(),
+                            "configuration reloaded (taught poses)",
+                        ),
+                        Err(why) => {
+                            CommandReply::new(c.request_id, false, machine.state().code(), &why)
+                        }
+                    }
+                }
                 Some(kind) => {
-                    tracing::info!("command {} from {:?}", kind.name(), c.origin_text());
+                    if kind == shared_types::supervisor::OperatorCommandKind::Jog {
+                        // a held key repeats it every few tens of milliseconds
+                        tracing::debug!("command jog {:#x} from {:?}", c.arg, c.origin_text());
+                    } else {
+                        tracing::info!("command {} from {:?}", kind.name(), c.origin_text());
+                    }
                     match machine.command(kind, c.arg, &mut io) {
                         Ok(what) => {
                             CommandReply::new(c.request_id, true, machine.state().code(), &what)
@@ -600,4 +627,16 @@ fn write_report(
         dir.display()
     );
     Ok(serde_json::to_value(&report)?)
+}
+
+/// The task and the jog set-up of the configuration as its files now say (after `teach`).
+fn reload_for_jogging(
+    config: &std::path::Path,
+    limits: crate::jog::JogLimits,
+) -> Result<(Task, crate::jog::JogSetup)> {
+    let cfg = Config::load(config)?;
+    Ok((
+        Task::from_config(&cfg)?,
+        crate::jog::JogSetup::new(&cfg, limits)?,
+    ))
 }

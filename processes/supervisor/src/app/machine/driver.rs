@@ -76,6 +76,9 @@ impl Machine {
         io: &mut Io<'_>,
         st: &RobotState,
     ) -> Result<Option<Outcome>, FaultReason> {
+        if matches!(self.activity, Activity::Jog) {
+            return self.poll_jog(io, st);
+        }
         let now = self.now_ns;
         let gripper_err = |e: super::super::ports::PortError| FaultReason::Gripper(e.0);
         match &mut self.activity {
@@ -85,6 +88,7 @@ impl Machine {
             Activity::Resume => {
                 Ok((self.resume_requested && !st.is_moving()).then_some(Outcome::AtRest))
             }
+            Activity::Jog => Ok(None),
             Activity::Frame { after_ns } => {
                 let after = *after_ns;
                 Ok(io
@@ -138,6 +142,9 @@ impl Machine {
 
     /// Enters `next` (and whatever it passes straight on to).
     pub(super) fn go(&mut self, mut next: StateKind, io: &mut Io<'_>) {
+        if self.state == StateKind::Jogging && next != StateKind::Jogging {
+            self.end_jogging(io);
+        }
         for _ in 0..64 {
             self.close_phase(true);
             let from = self.state;
@@ -225,7 +232,7 @@ impl Machine {
     }
 
     /// Smooth stop of everything that moves: `latch` = robot/stop Stop, else Hold.
-    fn halt(&mut self, io: &mut Io<'_>, latch: bool) {
+    pub(super) fn halt(&mut self, io: &mut Io<'_>, latch: bool) {
         let r = if latch {
             io.motion.stop()
         } else {
@@ -345,6 +352,7 @@ impl Machine {
     ) -> Result<String, String> {
         use OperatorCommandKind as K;
         match kind {
+            K::Jog => self.jog_command(arg, io),
             K::Stop => {
                 let was = self.state;
                 self.halt(io, true);

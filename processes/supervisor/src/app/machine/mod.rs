@@ -66,6 +66,9 @@
 //! | | | | moved | as decided by the failure |
 //! | `wait_cleared` | — (operator) | — | `confirm-cleared` | ledger `removed` (cleared) for each → `done` |
 //! | `done` | write the report (operator) | — | `start` / `unpack` | `reference_gripper` / unpacking |
+//! | `idle`, `done`, `wait_cleared` | | | `jog STEP` | `jogging` |
+//! | `jogging` | one step from rest per held `jog STEP` (move, the jog's 0.2 s lease; see `jogging.rs`) | — | the command stopped coming for 0.2 s (wall) | hold (robot/stop Hold); stays `jogging` |
+//! | | | | `jog 0` at rest | `idle` |
 //! | any moving state | | | servo rejects, aborts, lease expires; unexpected contact; move stuck | `faulted(reason)` |
 //! | any but idle/done/faulted/wait_cleared | | | `pause` | hold (robot/stop Hold), jaws stopped → `paused` |
 //! | `paused` | wait for rest, then `resume` | — | `resume` at rest | the paused state, entered again (its move planned from where the arm stands, passed waypoints dropped) |
@@ -77,6 +80,8 @@
 
 mod driver;
 pub(crate) use driver::joints_of;
+mod jogging;
+pub use jogging::{JOG_END, JOG_RELOAD};
 mod states;
 #[cfg(test)]
 mod tests;
@@ -151,11 +156,12 @@ pub enum StateKind {
     Faulted,
     Done,
     WaitCleared,
+    Jogging,
 }
 
 impl StateKind {
     /// Every state.
-    pub const ALL: [StateKind; 27] = [
+    pub const ALL: [StateKind; 28] = [
         Self::Idle,
         Self::ReferenceGripper,
         Self::ToStart,
@@ -183,6 +189,7 @@ impl StateKind {
         Self::Faulted,
         Self::Done,
         Self::WaitCleared,
+        Self::Jogging,
     ];
 
     /// Wire code (`state_code`).
@@ -216,6 +223,7 @@ impl StateKind {
             Self::Faulted => c::FAULTED,
             Self::Done => c::DONE,
             Self::WaitCleared => c::WAIT_CLEARED,
+            Self::Jogging => c::JOGGING,
         }
     }
 
@@ -570,6 +578,8 @@ enum Activity {
     Rest,
     /// Paused: ends once the arm is at rest and `resume` came.
     Resume,
+    /// Jogging: steps while `jog` commands keep coming.
+    Jog,
 }
 
 /// How an activity ended: the input of a state's exits.
@@ -655,6 +665,8 @@ pub struct Machine {
     samples: Vec<Sample>,
     stats_base: Option<(u64, u64)>,
     last_stats: (u64, u64),
+    jog: jogging::JogSession,
+    jog_setup: Option<Box<crate::jog::JogSetup>>,
 }
 
 /// What a finished run leaves for its report.
@@ -733,6 +745,8 @@ impl Machine {
             samples: Vec::new(),
             stats_base: None,
             last_stats: (0, 0),
+            jog: jogging::JogSession::default(),
+            jog_setup: None,
         }
     }
 

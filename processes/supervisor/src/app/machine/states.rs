@@ -150,6 +150,12 @@ impl Machine {
                 Entry::Wait(Activity::Operator, None)
             }
             StateKind::Paused => Entry::Wait(Activity::Resume, None),
+            StateKind::Jogging => {
+                // entered anew (or resumed after a pause): nothing held, nothing stepping
+                self.jog.held = None;
+                self.jog.stepping = false;
+                Entry::Wait(Activity::Jog, None)
+            }
             StateKind::Stopping => Entry::Wait(Activity::Rest, None),
             StateKind::ReferenceGripper => match io.gripper.read() {
                 Ok(r) if r.referenced && r.error == 0 => {
@@ -690,6 +696,7 @@ impl Machine {
             _ => {}
         }
         match (state, outcome) {
+            (StateKind::Jogging, _) => StateKind::Idle,
             (StateKind::ReferenceGripper, Outcome::Jaws(_)) => StateKind::ToStart,
             (StateKind::ReferenceGripper, _) => {
                 self.phase_failed();

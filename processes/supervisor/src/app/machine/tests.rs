@@ -1980,3 +1980,89 @@ fn a_restarted_supervisor_whose_jaws_are_empty_journals_the_object_as_dropped() 
     assert_eq!(r.ledger_ops().last().map(String::as_str), Some("removed"));
     assert!(r.m.ledger().replay().in_hand.is_none());
 }
+
+#[test]
+fn jogging_steps_while_held_holds_at_release_and_obeys_pause_stop_and_end() {
+    use crate::jog::{JogCommand, JogLimits, JogSetup};
+    let mut r = Rig::new("jog", vec![]);
+    let cfg = repo_config();
+    let limits = JogLimits {
+        hold_s: 0.3,
+        ..JogLimits::default()
+    };
+    assert!(
+        r.cmd_with(K::Jog, 0x10)
+            .unwrap_err()
+            .contains("without jogging")
+    );
+    r.m.jog_setup = Some(Box::new(JogSetup::new(&cfg, limits).unwrap()));
+    let up = JogCommand::Cartesian { axis: 2, sign: 1.0 }
+        .to_arg()
+        .unwrap();
+    let tcp_z = |r: &Rig| {
+        let w = r.w.borrow();
+        w.arm.fk_tool(&w.state.q_msr_rad).translation.z
+    };
+    let z0 = tcp_z(&r);
+    assert!(
+        r.cmd_with(K::Jog, 0x99)
+            .unwrap_err()
+            .contains("unknown jog step")
+    );
+    r.cmd_with(K::Jog, up).unwrap();
+    assert_eq!(r.m.state(), StateKind::Jogging);
+    assert_eq!(r.w.borrow().begins, 1, "the first step starts at once");
+    // held (repeated within the hold window): one step after the other
+    for _ in 0..400 {
+        r.cmd_with(K::Jog, up).unwrap();
+        r.tick();
+    }
+    assert!(r.w.borrow().begins >= 2, "steps follow while held");
+    assert!(
+        tcp_z(&r) - z0 > 0.006,
+        "held z+ lifted the TCP by {}",
+        tcp_z(&r) - z0
+    );
+    // released: the machine holds the arm and starts nothing more
+    let (holds, begins) = (r.w.borrow().holds, r.w.borrow().begins);
+    std::thread::sleep(std::time::Duration::from_millis(350));
+    r.tick();
+    r.until(1.0, |_| false);
+    assert!(
+        r.w.borrow().holds > holds || r.w.borrow().progress == MotionProgress::Finished,
+        "released mid-step: held at once"
+    );
+    assert_eq!(r.w.borrow().begins, begins, "nothing starts once released");
+    assert!(!r.w.borrow().state.is_moving());
+    assert_eq!(r.m.state(), StateKind::Jogging);
+    // pause reaches jogging; jog is refused until resume
+    r.cmd_with(K::Jog, up).unwrap();
+    r.tick();
+    r.cmd(K::Pause).unwrap();
+    assert_eq!(r.m.state(), StateKind::Paused);
+    assert!(r.cmd_with(K::Jog, up).unwrap_err().contains("resume first"));
+    r.cmd(K::Resume).unwrap();
+    assert!(r.until_state(StateKind::Jogging, 2.0));
+    // a run cannot start while jogging; jog 0 ends it
+    assert!(r.cmd(K::Start).is_err());
+    r.cmd_with(K::Jog, 0).unwrap();
+    assert!(r.until_state(StateKind::Idle, 2.0));
+    assert!(r.cmd_with(K::Jog, 0).unwrap_err().contains("not jogging"));
+    // stop reaches jogging: latched, faulted
+    r.cmd_with(K::Jog, up).unwrap();
+    r.tick();
+    let stops = r.w.borrow().stops;
+    r.cmd(K::Stop).unwrap();
+    assert_eq!(r.w.borrow().stops, stops + 1);
+    assert!(r.until_state(StateKind::Faulted, 2.0));
+    // and nothing jogs while a run goes on
+    let mut r = Rig::new("jog-run", vec![block(0.0, 0.0)]);
+    r.m.jog_setup = Some(Box::new(JogSetup::new(&cfg, limits).unwrap()));
+    r.cmd(K::Start).unwrap();
+    r.tick();
+    assert!(
+        r.cmd_with(K::Jog, up)
+            .unwrap_err()
+            .contains("unable to jog while")
+    );
+}
