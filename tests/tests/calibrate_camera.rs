@@ -74,18 +74,18 @@ fn calibrating_a_perturbed_simulated_cell_recovers_its_camera_table_and_tray() {
     let _ = std::fs::remove_dir_all(&out);
 }
 
-#[test]
-fn without_confirmation_nothing_moves_and_no_calibration_is_written() {
-    let sup = bin("supervisor", "supervisor");
-    let out = temp_path(&format!("{}noconfirm", unique_prefix("calib_no")));
+/// `supervisor calibrate WHAT` answered "n": it fails, having listed its plan (`listed` on
+/// stderr, `plan_file` written) and written no calibration. No cell runs on the prefix: had it
+/// tried to move, it would have waited for a servo and timed out.
+fn refused_without_confirmation(what: &str, listed: &str, plan_file: &str) -> std::path::PathBuf {
+    let out = temp_path(&format!("{}noconfirm", unique_prefix(what)));
     let _ = std::fs::remove_dir_all(&out);
-    // no cell on this prefix: had it tried to move, it would wait for a servo and time out
-    let mut child = Command::new(&sup)
-        .args(["calibrate", "camera", "--config"])
+    let mut child = Command::new(bin("supervisor", "supervisor"))
+        .args(["calibrate", what, "--config"])
         .arg(config_path())
         .args([
             "--prefix",
-            &unique_prefix("calib_no"),
+            &unique_prefix(what),
             "--timeout-s",
             "2",
             "--out",
@@ -101,45 +101,25 @@ fn without_confirmation_nothing_moves_and_no_calibration_is_written() {
     assert!(!o.status.success(), "{err}");
     assert!(err.contains("did not confirm"), "{err}");
     assert!(
-        err.contains("[y/N]") && err.contains(" 15: camera"),
-        "the views are listed first: {err}"
+        err.contains("[y/N]") && err.contains(listed),
+        "the plan is listed first: {err}"
     );
-    assert!(out.join("calibration-poses.json").is_file());
+    assert!(out.join(plan_file).is_file());
     assert!(!out.join("calibration.toml").exists());
+    out
+}
+
+#[test]
+fn without_confirmation_nothing_moves_and_no_calibration_is_written() {
+    let out = refused_without_confirmation("camera", " 15: camera", "calibration-poses.json");
     let _ = std::fs::remove_dir_all(&out);
 }
 
 #[test]
 fn touches_without_confirmation_move_nothing_and_write_no_calibration() {
     let sup = bin("supervisor", "supervisor");
-    let out = temp_path(&format!("{}notouch", unique_prefix("touch_no")));
-    let _ = std::fs::remove_dir_all(&out);
-    let mut child = Command::new(&sup)
-        .args(["calibrate", "touch", "--config"])
-        .arg(config_path())
-        .args([
-            "--prefix",
-            &unique_prefix("touch_no"),
-            "--timeout-s",
-            "2",
-            "--out",
-        ])
-        .arg(&out)
-        .stdin(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    child.stdin.take().unwrap().write_all(b"n\n").unwrap();
-    let o = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success(), "{err}");
-    assert!(err.contains("did not confirm"), "{err}");
-    assert!(
-        err.contains("[y/N]") && err.contains("6: tray floor"),
-        "the touches are listed first: {err}"
-    );
-    assert!(out.join("calibration-touch-points.json").is_file());
-    assert!(!out.join("calibration.toml").exists());
+    let out =
+        refused_without_confirmation("touch", "6: tray floor", "calibration-touch-points.json");
     // too few points for a plane is refused before anything is asked
     let o = Command::new(&sup)
         .args([

@@ -124,21 +124,9 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
         bail!("the operator did not confirm the motion; nothing moved");
     }
 
-    let ipc = opts.ipc.config().context("unable to set up iceoryx2")?;
-    let node = shared_types::ipc::create_node(&ipc, "supervisor-calibrate")
-        .context("unable to create the calibration's node")?;
-    let mut motion = MotionClient::open(
-        &node,
-        MotionClientOptions::from_config(&cfg, "supervisor-calibrate"),
-    )?;
-    let frame_svc = open_camera_frame(&node)?;
-    let frames = frame_subscriber(&frame_svc)?;
-    motion.wait_until(opts.timeout, |_| true).with_context(|| {
-        format!(
-            "no robot state within {:?}: is fri-servo running on this prefix?",
-            opts.timeout
-        )
-    })?;
+    // the link stays whole (its node and service with it) while its parts are used
+    let mut link = CellLink::attach(&cfg, &opts.ipc, "supervisor-calibrate", opts.timeout)?;
+    let CellLink { motion, frames, .. } = &mut link;
     let task = Task::from_config(&cfg)?;
     let arm = cfg.arm();
     let mut views = Vec::new();
@@ -151,11 +139,11 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
         let (planned, _) = task
             .plan(&q0, task.move_to(&name, tool))
             .map_err(|e| anyhow!("unable to plan the move to view {} since {e}", i + 1))?;
-        execute(&mut motion, &planned.commands(1, 0), &name, opts.timeout)?;
+        execute(motion, &planned.commands(1, 0), &name, opts.timeout)?;
         let settle_ns = motion.robot_time_ns() + (opts.settle_s * 1e9) as u64;
         let (h, data) = capture_after(
-            &mut motion,
-            &frames,
+            motion,
+            frames,
             settle_ns,
             opts.timeout,
             &format!("view {}", i + 1),
@@ -211,7 +199,7 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     let (home, _) = task
         .plan(&q0, task.to_start(&here, 0.0, false))
         .map_err(|e| anyhow!("unable to plan the way back to the start since {e}"))?;
-    execute(&mut motion, &home.commands(1, 0), "to start", opts.timeout)?;
+    execute(motion, &home.commands(1, 0), "to start", opts.timeout)?;
 
     let calibration = calibrate(
         &views,
@@ -261,6 +249,41 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     };
     write_report(&opts.out, &cfg, &report, &table)?;
     Ok(report)
+}
+
+/// A commissioning tool's link to a running cell: its motion client (the servo's first state
+/// received) and a `camera/frame` subscriber.
+pub(super) struct CellLink {
+    pub motion: MotionClient,
+    pub frames: FrameSubscriber,
+    _frame_service: shared_types::frame::FrameService,
+    _node: iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+}
+
+impl CellLink {
+    /// Attaches as `name`; an error after `timeout` without a robot state.
+    pub(super) fn attach(
+        cfg: &Config,
+        ipc: &IpcSetup,
+        name: &str,
+        timeout: Duration,
+    ) -> Result<Self> {
+        let ipc = ipc.config().context("unable to set up iceoryx2")?;
+        let node = shared_types::ipc::create_node(&ipc, name)
+            .with_context(|| format!("unable to create the node {name}"))?;
+        let mut motion = MotionClient::open(&node, MotionClientOptions::from_config(cfg, name))?;
+        let frame_service = open_camera_frame(&node)?;
+        let frames = frame_subscriber(&frame_service)?;
+        motion.wait_until(timeout, |_| true).with_context(|| {
+            format!("no robot state within {timeout:?}: is fri-servo running on this prefix?")
+        })?;
+        Ok(Self {
+            motion,
+            frames,
+            _frame_service: frame_service,
+            _node: node,
+        })
+    }
 }
 
 /// The first `camera/frame` captured at or after robot time `after_ns` with the joints measured

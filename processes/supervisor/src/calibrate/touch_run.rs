@@ -15,12 +15,11 @@ use anyhow::{Context, Result, anyhow, bail};
 use nalgebra::{Point3, Vector3};
 use rt_config::{Config, Pose};
 use serde::Serialize;
-use shared_types::frame::{frame_subscriber, open_camera_frame};
 use shared_types::ipc::IpcSetup;
-use tidyarm_client::motion::{MotionClient, MotionClientOptions, MotionStatus, MotionTicket};
+use tidyarm_client::motion::{MotionClient, MotionStatus, MotionTicket};
 
 use super::output::{pose_value, table_at, update_calibration_file, write_tray_picture};
-use super::run::{capture_after, confirm, execute, grey};
+use super::run::{CellLink, capture_after, confirm, execute, grey};
 use super::touch::{
     ContactFit, PlaneFit, TouchOptions, TouchPoint, TouchSample, contact_height, fit_plane,
     table_from_plane, table_points, tray_points,
@@ -143,21 +142,9 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
         bail!("the operator did not confirm the motion; nothing moved");
     }
 
-    let ipc = opts.ipc.config().context("unable to set up iceoryx2")?;
-    let node = shared_types::ipc::create_node(&ipc, "supervisor-calibrate-touch")
-        .context("unable to create the touch calibration's node")?;
-    let mut motion = MotionClient::open(
-        &node,
-        MotionClientOptions::from_config(&cfg, "supervisor-calibrate-touch"),
-    )?;
-    let frame_svc = open_camera_frame(&node)?;
-    let frames = frame_subscriber(&frame_svc)?;
-    motion.wait_until(opts.timeout, |_| true).with_context(|| {
-        format!(
-            "no robot state within {:?}: is fri-servo running on this prefix?",
-            opts.timeout
-        )
-    })?;
+    // the link stays whole (its node and service with it) while its parts are used
+    let mut link = CellLink::attach(&cfg, &opts.ipc, "supervisor-calibrate-touch", opts.timeout)?;
+    let CellLink { motion, frames, .. } = &mut link;
 
     let mut in_contact = false;
     let mut touch_all = |motion: &mut MotionClient, pts: &[TouchPoint]| -> Result<Vec<Touch>> {
@@ -184,8 +171,8 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
         }
         Ok(out)
     };
-    let mut table_touches = touch_all(&mut motion, &table_pts)?;
-    let tray_touches = touch_all(&mut motion, &tray_pts)?;
+    let mut table_touches = touch_all(motion, &table_pts)?;
+    let tray_touches = touch_all(motion, &tray_pts)?;
 
     let touched: Vec<Point3<f64>> = table_touches
         .iter()
@@ -202,13 +189,13 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
         - floors.iter().fold(f64::INFINITY, |m, z| m.min(*z));
 
     // the tray's frame, from straight above it
-    let q = planning_joints(&motion);
+    let q = planning_joints(motion);
     let here = task.tcp(&q);
     let (up, _) = task
         .plan(&q, task.up(&here, 0.0, true))
         .map_err(|e| anyhow!("unable to plan the way up from the tray floor since {e}"))?;
     execute(
-        &mut motion,
+        motion,
         &up.commands(1, 0),
         "up from the tray floor",
         opts.timeout,
@@ -217,24 +204,18 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
     let view = plan_tray_view(&cfg, &task, floor_z, &search).ok_or_else(|| {
         anyhow!("no reachable camera pose above the tray shows all of it with its search band")
     })?;
-    let q = planning_joints(&motion);
+    let q = planning_joints(motion);
     let (to_view, _) = task
         .plan(&q, task.move_to("over the tray", view.tool))
         .map_err(|e| anyhow!("unable to plan the move over the tray since {e}"))?;
     execute(
-        &mut motion,
+        motion,
         &to_view.commands(1, 0),
         "over the tray",
         opts.timeout,
     )?;
     let settle_ns = motion.robot_time_ns() + (opts.settle_s * 1e9) as u64;
-    let (h, data) = capture_after(
-        &mut motion,
-        &frames,
-        settle_ns,
-        opts.timeout,
-        "the tray view",
-    )?;
+    let (h, data) = capture_after(motion, frames, settle_ns, opts.timeout, "the tray view")?;
     let (data, stride) = grey(&data, &h)?;
     let img = GreyImage {
         data: &data,
@@ -263,12 +244,12 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
     );
 
     // back to the start before anything else can fail
-    let q = planning_joints(&motion);
+    let q = planning_joints(motion);
     let here = task.tcp(&q);
     let (home, _) = task
         .plan(&q, task.to_start(&here, 0.0, false))
         .map_err(|e| anyhow!("unable to plan the way back to the start since {e}"))?;
-    execute(&mut motion, &home.commands(1, 0), "to start", opts.timeout)?;
+    execute(motion, &home.commands(1, 0), "to start", opts.timeout)?;
 
     let found = found.map_err(|e| {
         let _ = std::fs::write(opts.out.join("calibration-tray-frame.pgm"), pgm(&img));
