@@ -410,7 +410,11 @@ impl Machine {
                 Ok("acknowledged; start to continue".to_string())
             }
             K::Start => match self.state {
-                StateKind::Idle | StateKind::Done => {
+                // jogging at rest ends with a start (a jog tool that died leaves no trap)
+                StateKind::Jogging if self.jog.stepping => {
+                    Err("jogging: release the jog key (or quit the jog) first".to_string())
+                }
+                StateKind::Idle | StateKind::Done | StateKind::Jogging => {
                     self.begin_run();
                     self.phase = RunPhase::Picking;
                     self.after_to_start = StateKind::Look;
@@ -456,8 +460,16 @@ impl Machine {
                 if arg != 0 && !self.ledger.entries().iter().any(|e| e.id == arg) {
                     return Err(format!("no object {arg} on the tray"));
                 }
+                let jogging_at_rest = self.state == StateKind::Jogging && !self.jog.stepping;
                 match self.state {
                     StateKind::Idle | StateKind::Done | StateKind::WaitCleared => {
+                        self.begin_run();
+                        self.unpack_only(arg);
+                        let next = self.begin_unpacking();
+                        self.go(next, io);
+                        Ok("unpacking".to_string())
+                    }
+                    StateKind::Jogging if jogging_at_rest => {
                         self.begin_run();
                         self.unpack_only(arg);
                         let next = self.begin_unpacking();

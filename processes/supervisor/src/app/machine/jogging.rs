@@ -8,7 +8,8 @@
 //! robot clock does), the next one starts. When the command stops coming, the machine holds the
 //! arm at once (`robot/stop` Hold) and stops keeping the step alive, and every step's lease is
 //! [`JogLimits::lease_s`] (≤ 0.2 s), so a dead supervisor stops it too. A step the servo refuses
-//! or stops, or a contact, ends that step only. `jog 0` ends jogging (back to `idle`).
+//! or stops, or a contact, ends that step only. `jog 0` ends jogging (back to `idle`); so does a
+//! `start` or `unpack` while no step runs (a jog tool that died leaves no trap).
 
 use std::time::Instant;
 

@@ -69,6 +69,7 @@
 //! | `idle`, `done`, `wait_cleared` | | | `jog STEP` | `jogging` |
 //! | `jogging` | one step from rest per held `jog STEP` (move, the jog's 0.2 s lease; see `jogging.rs`) | — | the command stopped coming for 0.2 s (wall) | hold (robot/stop Hold); stays `jogging` |
 //! | | | | `jog 0` at rest | `idle` |
+//! | | | | `start` / `unpack` at rest (no step running) | as from `idle` |
 //! | any moving state | | | servo rejects, aborts, lease expires; unexpected contact; move stuck | `faulted(reason)` |
 //! | any but idle/done/faulted/wait_cleared | | | `pause` | hold (robot/stop Hold), jaws stopped → `paused` |
 //! | `paused` | wait for rest, then `resume` | — | `resume` at rest | the paused state, entered again (its move planned from where the arm stands, passed waypoints dropped) |

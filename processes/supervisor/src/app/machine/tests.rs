@@ -2043,8 +2043,9 @@ fn jogging_steps_while_held_holds_at_release_and_obeys_pause_stop_and_end() {
     assert!(r.cmd_with(K::Jog, up).unwrap_err().contains("resume first"));
     r.cmd(K::Resume).unwrap();
     assert!(r.until_state(StateKind::Jogging, 2.0));
-    // a run cannot start while jogging; jog 0 ends it
-    assert!(r.cmd(K::Start).is_err());
+    // a run cannot start while a jog step runs; jog 0 ends jogging
+    r.cmd_with(K::Jog, up).unwrap();
+    assert!(r.cmd(K::Start).unwrap_err().contains("release the jog key"));
     r.cmd_with(K::Jog, 0).unwrap();
     assert!(r.until_state(StateKind::Idle, 2.0));
     assert!(r.cmd_with(K::Jog, 0).unwrap_err().contains("not jogging"));
@@ -2055,10 +2056,16 @@ fn jogging_steps_while_held_holds_at_release_and_obeys_pause_stop_and_end() {
     r.cmd(K::Stop).unwrap();
     assert_eq!(r.w.borrow().stops, stops + 1);
     assert!(r.until_state(StateKind::Faulted, 2.0));
-    // and nothing jogs while a run goes on
+    // a start while jogging at rest begins the run (a jog tool that died without ending its
+    // jogging leaves no trap), and nothing jogs while a run goes on
     let mut r = Rig::new("jog-run", vec![block(0.0, 0.0)]);
     r.m.jog_setup = Some(Box::new(JogSetup::new(&cfg, limits).unwrap()));
+    r.cmd_with(K::Jog, up).unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(350));
+    assert!(r.until(2.0, |m| !m.jog.stepping));
+    r.until(0.5, |_| false);
     r.cmd(K::Start).unwrap();
+    assert_ne!(r.m.state(), StateKind::Jogging);
     r.tick();
     assert!(
         r.cmd_with(K::Jog, up)
