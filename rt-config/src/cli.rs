@@ -176,3 +176,23 @@ mod tests {
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
+
+/// The iceoryx2 options every process takes (`#[command(flatten)]`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct IpcArgs {
+    /// iceoryx2 prefix (default $TIDYARM_IPC_PREFIX or tidyarm_).
+    #[arg(long)]
+    pub prefix: Option<String>,
+    /// iceoryx2 config file (default $TIDYARM_ICEORYX2_CONFIG, else config/iceoryx2.toml
+    /// searched upward).
+    #[arg(long, alias = "iceoryx-config")]
+    pub ipc_config: Option<std::path::PathBuf>,
+}
+
+impl IpcArgs {
+    /// The set-up these options name (the prefix from `--prefix`, else the environment's, else
+    /// the default).
+    pub fn setup(&self) -> shared_types::ipc::IpcSetup {
+        shared_types::ipc::IpcSetup::from_cli(self.prefix.as_deref(), self.ipc_config.clone())
+    }
+}

@@ -2,6 +2,7 @@
 //! of the config (`--source` overrides it); exit codes as DESIGN.md §9 says (78 a bad config,
 //! 69 the camera device absent).
 
+use rt_config::cli::IpcArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -36,17 +37,6 @@ enum FormatArg {
 enum FourccArg {
     Mjpg,
     Yuyv,
-}
-
-#[derive(clap::Args)]
-struct IpcArgs {
-    /// iceoryx2 prefix (default $TIDYARM_IPC_PREFIX or tidyarm_).
-    #[arg(long)]
-    prefix: Option<String>,
-    /// iceoryx2 config file (default $TIDYARM_ICEORYX2_CONFIG, else config/iceoryx2.toml
-    /// searched upward).
-    #[arg(long, alias = "iceoryx-config")]
-    ipc_config: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -134,7 +124,7 @@ fn run(cli: Cli) -> Result<()> {
                 backoff: Backoff::new(Duration::from_millis(backoff_ms), Duration::from_secs(2)),
                 ..GrabberOptions::default()
             };
-            let ipc_cfg = IpcSetup::from_cli(ipc.prefix.as_deref(), ipc.ipc_config).config()?;
+            let ipc_cfg = ipc.setup().config()?;
             let _ = cleanup_stale_nodes(&ipc_cfg);
             let node = create_node(&ipc_cfg, "camera-grabber")?;
             camera_grabber::install_signal_handlers();

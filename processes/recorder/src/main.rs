@@ -2,6 +2,7 @@
 //! simulated cell); `replay` publishes a recording on a private prefix; `info` says what a file
 //! holds. Exit codes as DESIGN.md §9 says (78 a bad config).
 
+use rt_config::cli::IpcArgs;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -23,17 +24,6 @@ use shared_types::ipc::{IpcSetup, create_node};
 struct Cli {
     #[command(subcommand)]
     cmd: Command,
-}
-
-#[derive(clap::Args)]
-struct IpcArgs {
-    /// iceoryx2 prefix (default $TIDYARM_IPC_PREFIX or tidyarm_).
-    #[arg(long)]
-    prefix: Option<String>,
-    /// iceoryx2 config file (default $TIDYARM_ICEORYX2_CONFIG, else config/iceoryx2.toml
-    /// searched upward).
-    #[arg(long, alias = "iceoryx-config")]
-    ipc_config: Option<PathBuf>,
 }
 
 #[derive(Subcommand)]
@@ -143,7 +133,7 @@ fn record(
         bind: live_bind.unwrap_or_else(|| cfg.recorder.live_bind.clone()),
         port: live_port.unwrap_or(cfg.recorder.live_port),
     };
-    let ice = IpcSetup::from_cli(ipc.prefix.as_deref(), ipc.ipc_config).config()?;
+    let ice = ipc.setup().config()?;
     let node = create_node(&ice, "recorder")?;
     let stop = lifecycle::install_stop_signals();
     let notify = Notifier::from_env();

@@ -2,8 +2,8 @@
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use rt_config::cli::IpcArgs;
 use rt_config::lifecycle::{Heartbeat, Notifier};
-use shared_types::ipc::IpcSetup;
 use shared_types::supervisor::OperatorCommandKind;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -20,22 +20,6 @@ use supervisor::ctl::{CtlAction, CtlOptions, CtlOutcome};
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
-}
-
-#[derive(Args, Clone)]
-struct IpcArgs {
-    /// iceoryx2 prefix (domain); default $TIDYARM_IPC_PREFIX or "tidyarm_".
-    #[arg(long)]
-    prefix: Option<String>,
-    /// iceoryx2 config file (default: config/iceoryx2.toml found upward from cwd/executable).
-    #[arg(long, alias = "iceoryx-config")]
-    ipc_config: Option<PathBuf>,
-}
-
-impl IpcArgs {
-    fn setup(&self) -> IpcSetup {
-        IpcSetup::from_cli(self.prefix.as_deref(), self.ipc_config.clone())
-    }
 }
 
 #[derive(Subcommand)]
