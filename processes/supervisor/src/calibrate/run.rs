@@ -133,13 +133,15 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
     let mut captured = Vec::new();
     let mut first_frame: Option<FirstFrame> = None;
     for (i, p) in poses.iter().enumerate() {
-        let q0 = motion.latest().expect("a state arrived").q_msr_rad;
         let name = format!("calibration view {}", i + 1);
         let tool = p.t_base_flange * cfg.cell.t_flange_tool.isometry();
-        let (planned, _) = task
-            .plan(&q0, task.move_to(&name, tool))
-            .map_err(|e| anyhow!("unable to plan the move to view {} since {e}", i + 1))?;
-        execute(motion, &planned.commands(1, 0), &name, opts.timeout)?;
+        move_arm(
+            motion,
+            &task,
+            &name,
+            |_| task.move_to(&name, tool),
+            opts.timeout,
+        )?;
         let settle_ns = motion.robot_time_ns() + (opts.settle_s * 1e9) as u64;
         let (h, data) = capture_after(
             motion,
@@ -194,12 +196,13 @@ pub fn calibrate_camera(opts: &CameraCalibrationOptions) -> Result<CameraCalibra
         });
     }
     // back to the start configuration before anything else can fail
-    let q0 = motion.latest().expect("a state arrived").q_msr_rad;
-    let here = task.tcp(&q0);
-    let (home, _) = task
-        .plan(&q0, task.to_start(&here, 0.0, false))
-        .map_err(|e| anyhow!("unable to plan the way back to the start since {e}"))?;
-    execute(motion, &home.commands(1, 0), "to start", opts.timeout)?;
+    move_arm(
+        motion,
+        &task,
+        "to start",
+        |here| task.to_start(here, 0.0, false),
+        opts.timeout,
+    )?;
 
     let calibration = calibrate(
         &views,
@@ -371,6 +374,28 @@ pub(super) fn confirm(question: &str) -> Result<bool> {
         .read_line(&mut line)
         .context("unable to read the answer from stdin")?;
     Ok(matches!(line.trim(), "y" | "Y" | "yes"))
+}
+
+/// Where the servo holds the arm (its command; after a touch that is inside the surface, where
+/// the measurement is not), to plan the next move from.
+pub(super) fn planning_joints(motion: &MotionClient) -> JointVector {
+    crate::app::machine::joints_of(motion.latest().expect("a state arrived"))
+}
+
+/// Plans the move `make` builds from the TCP pose where the servo holds the arm, and runs it to
+/// its end ([`execute`]); `name` names it in errors.
+pub(super) fn move_arm(
+    motion: &mut MotionClient,
+    task: &Task,
+    name: &str,
+    make: impl FnOnce(&nalgebra::Isometry3<f64>) -> crate::motion::sequence::SequenceMove,
+    timeout: Duration,
+) -> Result<()> {
+    let q = planning_joints(motion);
+    let (planned, _) = task
+        .plan(&q, make(&task.tcp(&q)))
+        .map_err(|e| anyhow!("unable to plan the move {name} since {e}"))?;
+    execute(motion, &planned.commands(1, 0), name, timeout)
 }
 
 /// Sends a planned move and ticks until it finishes; any other end is an error naming it.

@@ -8,7 +8,7 @@
 //! measured against its value before the contact, extrapolates to zero along the descent
 //! ([`contact_height`]), which needs no model of the contact's stiffness.
 
-use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, UnitQuaternion, Vector3};
 use rt_config::Config;
 use serde::Serialize;
 
@@ -350,11 +350,6 @@ fn spread_and_order(candidates: Vec<Point3<f64>>, count: usize, task: &Task) -> 
         out.push(p);
     }
     out
-}
-
-/// The rotation taking the base z axis to `n` (for pictures and reports).
-pub fn tilt_of(n: &Vector3<f64>) -> Rotation3<f64> {
-    Rotation3::rotation_between(&Vector3::z(), n).unwrap_or_else(Rotation3::identity)
 }
 
 #[cfg(test)]

@@ -19,7 +19,7 @@ use shared_types::ipc::IpcSetup;
 use tidyarm_client::motion::{MotionClient, MotionStatus, MotionTicket};
 
 use super::output::{pose_value, table_at, update_calibration_file, write_tray_picture};
-use super::run::{CellLink, capture_after, confirm, execute, grey};
+use super::run::{CellLink, capture_after, confirm, execute, grey, move_arm, planning_joints};
 use super::touch::{
     ContactFit, PlaneFit, TouchOptions, TouchPoint, TouchSample, contact_height, fit_plane,
     table_from_plane, table_points, tray_points,
@@ -189,29 +189,22 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
         - floors.iter().fold(f64::INFINITY, |m, z| m.min(*z));
 
     // the tray's frame, from straight above it
-    let q = planning_joints(motion);
-    let here = task.tcp(&q);
-    let (up, _) = task
-        .plan(&q, task.up(&here, 0.0, true))
-        .map_err(|e| anyhow!("unable to plan the way up from the tray floor since {e}"))?;
-    execute(
+    move_arm(
         motion,
-        &up.commands(1, 0),
+        &task,
         "up from the tray floor",
+        |here| task.up(here, 0.0, true),
         opts.timeout,
     )?;
     let search = TraySearch::default();
     let view = plan_tray_view(&cfg, &task, floor_z, &search).ok_or_else(|| {
         anyhow!("no reachable camera pose above the tray shows all of it with its search band")
     })?;
-    let q = planning_joints(motion);
-    let (to_view, _) = task
-        .plan(&q, task.move_to("over the tray", view.tool))
-        .map_err(|e| anyhow!("unable to plan the move over the tray since {e}"))?;
-    execute(
+    move_arm(
         motion,
-        &to_view.commands(1, 0),
+        &task,
         "over the tray",
+        |_| task.move_to("over the tray", view.tool),
         opts.timeout,
     )?;
     let settle_ns = motion.robot_time_ns() + (opts.settle_s * 1e9) as u64;
@@ -244,12 +237,13 @@ pub fn calibrate_touch(opts: &TouchCalibrationOptions) -> Result<TouchReport> {
     );
 
     // back to the start before anything else can fail
-    let q = planning_joints(motion);
-    let here = task.tcp(&q);
-    let (home, _) = task
-        .plan(&q, task.to_start(&here, 0.0, false))
-        .map_err(|e| anyhow!("unable to plan the way back to the start since {e}"))?;
-    execute(motion, &home.commands(1, 0), "to start", opts.timeout)?;
+    move_arm(
+        motion,
+        &task,
+        "to start",
+        |here| task.to_start(here, 0.0, false),
+        opts.timeout,
+    )?;
 
     let found = found.map_err(|e| {
         let _ = std::fs::write(opts.out.join("calibration-tray-frame.pgm"), pgm(&img));
@@ -509,10 +503,4 @@ fn write_report(out: &Path, cfg: &Config, r: &TouchReport) -> Result<()> {
     std::fs::write(&md_path, s)
         .with_context(|| format!("unable to write {}", md_path.display()))?;
     Ok(())
-}
-
-/// Where the servo holds the arm (its command; after a touch that is inside the surface, where
-/// the measurement is not), to plan the next move from.
-fn planning_joints(motion: &MotionClient) -> shared_types::kinematics::JointVector {
-    crate::app::machine::joints_of(motion.latest().expect("a state arrived"))
 }
