@@ -52,18 +52,8 @@ enum CalibrateCmd {
         /// Number of views.
         #[arg(long, default_value_t = 15)]
         views: usize,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Move without asking.
-        #[arg(long)]
-        yes: bool,
-        /// Seconds (robot time) the arm rests at a view before its frame counts.
-        #[arg(long, default_value_t = 0.3)]
-        settle_s: f64,
-        /// Seconds (wall) to wait for the servo's first state, a move's end or a frame.
-        #[arg(long, default_value_t = 60.0)]
-        timeout_s: f64,
+        #[command(flatten)]
+        run: CalibrationRunArgs,
     },
     /// The table plane and the tray by guarded touches of the TCP (the table at three or more
     /// points, the tray floor), and the tray's position and turn from a frame taken straight
@@ -99,19 +89,43 @@ enum CalibrateCmd {
         /// The table's touches may lie this far from one plane (m).
         #[arg(long, default_value_t = 0.0015)]
         max_plane_residual_m: f64,
-        /// Output folder.
-        #[arg(long)]
-        out: PathBuf,
-        /// Move without asking.
-        #[arg(long)]
-        yes: bool,
-        /// Seconds (robot time) the arm rests over the tray before its frame counts.
-        #[arg(long, default_value_t = 0.3)]
-        settle_s: f64,
-        /// Seconds (wall) to wait for the servo's first state, a move's end or a frame.
-        #[arg(long, default_value_t = 60.0)]
-        timeout_s: f64,
+        #[command(flatten)]
+        run: CalibrationRunArgs,
     },
+}
+
+/// What every calibration on a running cell takes: where it writes, whether it asks, how long
+/// the arm rests before a frame counts and how long it waits.
+#[derive(Args)]
+struct CalibrationRunArgs {
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Move without asking.
+    #[arg(long)]
+    yes: bool,
+    /// Seconds (robot time) the arm rests at a view before its frame counts.
+    #[arg(long, default_value_t = 0.3)]
+    settle_s: f64,
+    /// Seconds (wall) to wait for the servo's first state, a move's end or a frame.
+    #[arg(long, default_value_t = 60.0)]
+    timeout_s: f64,
+}
+
+impl CalibrationRunArgs {
+    /// The wait, with both bounds checked.
+    fn timeout(&self) -> anyhow::Result<std::time::Duration> {
+        if !(self.settle_s.is_finite() && (0.0..=10.0).contains(&self.settle_s)) {
+            anyhow::bail!("--settle-s {} is outside 0 ..= 10 s", self.settle_s);
+        }
+        if !(self.timeout_s.is_finite() && self.timeout_s > 0.0) {
+            anyhow::bail!(
+                "--timeout-s {} must be a positive number of seconds",
+                self.timeout_s
+            );
+        }
+        Ok(std::time::Duration::from_secs_f64(self.timeout_s))
+    }
 }
 
 /// `NxMxS` → inner corners and square size.
@@ -491,10 +505,7 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     board_yaw_rad,
                     board_thickness_m,
                     views,
-                    out,
-                    yes,
-                    settle_s,
-                    timeout_s,
+                    run,
                 },
         } => {
             let (inner_corners, square_m) = parse_board(&board)?;
@@ -510,22 +521,17 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                 yaw_rad: board_yaw_rad,
                 thickness_m: board_thickness_m,
             };
-            if !(settle_s.is_finite() && (0.0..=10.0).contains(&settle_s)) {
-                anyhow::bail!("--settle-s {settle_s} is outside 0 ..= 10 s");
-            }
-            if !(timeout_s.is_finite() && timeout_s > 0.0) {
-                anyhow::bail!("--timeout-s {timeout_s} must be a positive number of seconds");
-            }
+            let timeout = run.timeout()?;
             let r = supervisor::calibrate::run::calibrate_camera(
                 &supervisor::calibrate::run::CameraCalibrationOptions {
                     config,
                     ipc: ipc.setup(),
                     board,
                     views,
-                    out,
-                    yes,
-                    settle_s,
-                    timeout: std::time::Duration::from_secs_f64(timeout_s),
+                    out: run.out,
+                    yes: run.yes,
+                    settle_s: run.settle_s,
+                    timeout,
                 },
             )?;
             let c = &r.calibration;
@@ -553,15 +559,10 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     search_m,
                     speed_mps,
                     max_plane_residual_m,
-                    out,
-                    yes,
-                    settle_s,
-                    timeout_s,
+                    run,
                 },
         } => {
-            if !(timeout_s.is_finite() && timeout_s > 0.0) {
-                anyhow::bail!("--timeout-s {timeout_s} must be a positive number of seconds");
-            }
+            let timeout = run.timeout()?;
             if !(max_plane_residual_m.is_finite() && max_plane_residual_m > 0.0) {
                 anyhow::bail!("--max-plane-residual-m {max_plane_residual_m} must be positive");
             }
@@ -579,10 +580,10 @@ fn run(cmd: Cmd) -> Result<ExitCode> {
                     speed_mps,
                     max_plane_residual_m,
                     max_floor_spread_m: 0.002,
-                    out,
-                    yes,
-                    settle_s,
-                    timeout: std::time::Duration::from_secs_f64(timeout_s),
+                    out: run.out,
+                    yes: run.yes,
+                    settle_s: run.settle_s,
+                    timeout,
                 },
             )?;
             println!(

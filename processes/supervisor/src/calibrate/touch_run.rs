@@ -330,9 +330,6 @@ fn check_options(opts: &TouchCalibrationOptions) -> Result<()> {
             opts.speed_mps
         );
     }
-    if !(opts.settle_s.is_finite() && (0.0..=10.0).contains(&opts.settle_s)) {
-        bail!("--settle-s {} is outside 0 ..= 10 s", opts.settle_s);
-    }
     Ok(())
 }
 
